@@ -15,7 +15,9 @@ from __future__ import annotations
 
 import logging
 import multiprocessing
+import os
 import threading
+import time
 from collections.abc import Callable, Hashable
 from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures import TimeoutError as FutureTimeout
@@ -68,7 +70,7 @@ class PointViews:
 def point_views(geometry: Geometry, d1: float, d2: float) -> PointViews:
     """solve + constraint curves (p8) + polynomial graph (p7), their views as JSON."""
     solution = solve(geometry, d1, d2)
-    curves = views.curves_view(constraint_curves(geometry, d1, d2, solution))
+    curves = views.curves_view(constraint_curves(geometry, d1, d2, solution, views.CURVE_SPACING))
     graph = polynomial_graph(geometry, d1, d2, samples=views.POLYNOMIAL_SAMPLES, solution=solution)
     polynomial = views.polynomial_view(graph)
     return PointViews(solution, curves.model_dump_json(), polynomial.model_dump_json())
@@ -130,7 +132,18 @@ def local_engine(locus_cache_size: int = 64) -> Engine:
 
 
 def _warm() -> None:
+    """A worker's start: exit with the server (even a killed one), then warm the caches."""
+    threading.Thread(target=_exit_with_parent, args=(os.getppid(),), daemon=True,
+                     name="upslab-parent-watch").start()
     point_views(preset("paper-default"), 0.314, 0.242)
+
+
+def _exit_with_parent(parent: int, period: float = 1.0) -> None:
+    """A worker whose server died (SIGKILL, a crash: no shutdown ran) would live on as an orphan
+    holding memory and the server's stdout: leave as soon as the parent is gone."""
+    while os.getppid() == parent:
+        time.sleep(period)
+    os._exit(0)
 
 
 class WorkerPool:

@@ -1,4 +1,4 @@
-"""The websocket protocol (version 1): one pydantic model per message. See docs/protocol.md.
+"""The websocket protocol (version 2): one pydantic model per message. See docs/protocol.md.
 
 Client messages are validated strictly (numbers must be JSON numbers, finite, in range); a
 :class:`ProtocolError` names the offending field the way the page names it (``d1``, ``a2[1]``) and
@@ -14,7 +14,7 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError, model_validator
 from pydantic_core import PydanticCustomError
 
-VERSION = 1
+VERSION = 2
 COLORS = ("red", "green", "blue", "cyan", "magenta", "yellow", "black", "white")
 
 # Accepted ranges (metres). Far narrower than the engine's: the lab is about mechanisms of
@@ -89,7 +89,7 @@ class GeometryModel(Model):
 
 class Hello(Model):
     type: Literal["hello"] = "hello"
-    version: Literal[1] = VERSION
+    version: Literal[2] = VERSION
     session: Annotated[str, Field(max_length=128)] | None = None
 
 
@@ -146,15 +146,36 @@ class PresetView(Model):
 class Welcome(Model):
     type: Literal["welcome"] = "welcome"
     session: str
-    version: Literal[1] = VERSION
+    version: Literal[2] = VERSION
     presets: list[PresetView]
     limits: dict[str, Pair]
     sliders: dict[str, tuple[float, float, float]]
     viser_url: str
 
 
+class Packed(Model):
+    """Numbers packed for the wire (the bulky views: thousands of points per frame).
+
+    ``data``: base64 of little-endian ``dtype`` values. ``"i2"``: int16 ``q``, the number is
+    ``q * scale`` and ``q = -32768`` is a gap; ``"f4"``: float32 (``scale`` 1), NaN is a gap.
+    A tenth of the bytes of JSON numbers, and no float formatting on either side.
+    """
+
+    dtype: Literal["i2", "f4"]
+    scale: float
+    data: str
+
+
+class PackedLines(Model):
+    """Polylines as two packed coordinate arrays, a gap (NaN) between consecutive polylines:
+    exactly what a plotly ``scatter`` line trace draws."""
+
+    x: Packed
+    y: Packed
+
+
 class SingularView(Model):
-    curves: list[Polyline]
+    curves: PackedLines  # float32: a diamond 1e-3 wide must survive zooming in
     cusps: list[XY]
     isolated_points: list[XY]
 
@@ -181,17 +202,17 @@ class ZeroView(Model):
 
 
 class PolynomialView(Model):
-    alpha: list[float]
-    value: list[float]
+    alpha: Packed
+    value: Packed  # max |value| = 1
     zeros: list[ZeroView]
     identically_zero: bool = False  # a self-motion: Eq. (3) is 0 = 0, the graph says nothing
 
 
 class CurvesView(Model):
-    curve1: list[Polyline]
-    curve2: list[Polyline]
+    curve1: PackedLines
+    curve2: PackedLines
     intersections: list[XY]
-    shared: list[Polyline]
+    shared: PackedLines
 
 
 class PoseView(Model):

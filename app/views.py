@@ -4,12 +4,14 @@ Nothing here solves anything: it reorders (by tracker label), rounds for the wir
 The bulky views (curves, samples) are built with ``model_construct``: their numbers come from numpy
 arrays of known shape, and validating 4,000 points per frame would cost more than computing them
 (tests validate whole frames against the models).
-Polylines are rounded (``DIGITS``, ``CURVE_DIGITS`` decimals: far below a pixel, a third of the
-bytes); solutions and cusps keep full precision (they are read as numbers, not only drawn).
+The bulky views (p8's curves, p7's samples, p2's singular curves) travel packed (``packed``:
+int16 or float32, base64; see ``protocol.Packed``); solutions and cusps keep full precision as JSON
+numbers (they are read as numbers, not only drawn).
 """
 
 from __future__ import annotations
 
+import base64
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -22,6 +24,8 @@ from app.protocol import (
     COLORS,
     CurvesView,
     GeometryModel,
+    Packed,
+    PackedLines,
     PointView,
     PolynomialView,
     PoseView,
@@ -41,8 +45,7 @@ from kinematics.tracking import IM_INFINITY, TrackedSample
 
 CArray = NDArray[np.complex128]
 DIGITS = 7
-CURVE_DIGITS = 4
-CURVE_STEP = 0.02
+CURVE_SPACING = 0.02  # rad between samples of p8's curves: about a pixel
 POLYNOMIAL_SAMPLES = 361  # p7 over [-pi, pi]: a sample per 1 degree
 # Where the straight line from (0.314, 0.242) through the paper's (0.284, 0.198) crosses the singular
 # curve (bisection on the real count, to 1e-16).
@@ -276,25 +279,25 @@ def pose_view(solutions: Labelled, selected: int, fallback: tuple[float, float] 
 
 
 def singular_view(locus: SingularLocus) -> SingularView:
-    """p2 from ``kinematics.singular.singular_locus`` (a diamond 1e-3 wide needs 1e-7)."""
-    return SingularView.model_construct(curves=polylines(locus.curves), cusps=points(locus.cusps, None),
+    """p2 from ``kinematics.singular.singular_locus``: float32 curves (a diamond 1e-3 wide, zoomed in,
+    needs ~1e-7), cusps and isolated points in full precision."""
+    return SingularView.model_construct(curves=packed_lines(locus.curves, "f4"),
+                                        cusps=points(locus.cusps, None),
                                         isolated_points=points(locus.isolated_points, None))
 
 
 def curves_view(curves: ConstraintCurves) -> CurvesView:
-    """p8 from ``kinematics.curves.constraint_curves``: thinned to a point per ``CURVE_STEP`` rad
-    (about a pixel of p8; the curves are sampled 2x denser), rounded to 1e-4 rad. The wire costs
-    more than the computation: a frame is mostly these polylines."""
-    return CurvesView.model_construct(curve1=polylines(curves.curve1, CURVE_DIGITS, CURVE_STEP),
-                                      curve2=polylines(curves.curve2, CURVE_DIGITS, CURVE_STEP),
+    """p8 from ``kinematics.curves.constraint_curves`` (a point per ~0.02 rad, about a pixel of p8),
+    int16 to ~1e-4 rad: the wire costs more than the computation, a frame is mostly these curves."""
+    return CurvesView.model_construct(curve1=packed_lines(curves.curve1), curve2=packed_lines(curves.curve2),
                                       intersections=points(curves.intersections, None),
-                                      shared=polylines(curves.shared, CURVE_DIGITS, CURVE_STEP))
+                                      shared=packed_lines(curves.shared))
 
 
 def polynomial_view(graph: PolynomialGraph) -> PolynomialView:
     """p7: samples of the bounded form of Eq. (3) (max |value| = 1), its real zeros with multiplicity."""
     return PolynomialView.model_construct(
-        alpha=_rounded(graph.alpha, 5), value=_rounded(graph.value, 6),
+        alpha=packed(graph.alpha), value=packed(graph.value),
         zeros=[ZeroView(alpha=float(a), multiplicity=int(m)) for a, m in graph.zeros],
         identically_zero=bool(graph.identically_zero))
 
@@ -310,27 +313,40 @@ def trails_view(alpha: NDArray[np.complex128], beta: NDArray[np.complex128]) -> 
     return TrailsView.model_construct(alpha=per_label(alpha), beta=per_label(beta))
 
 
-def polylines(curves: Iterable[Any], digits: int = DIGITS, step: float = 0.0) -> list[list[list[float]]]:
-    """Rounded polylines; with ``step``, thinned to about one point per ``step`` of arc length."""
-    out = []
-    for curve in curves:
-        points_ = np.asarray(curve, dtype=float).reshape(-1, 2)
-        if step > 0.0 and len(points_) > 2:
-            points_ = points_[_thinned(points_, step)]
-        out.append(np.round(points_, digits).tolist())
-    return out
+_INT16_GAP = -32768
+_INT16_TOP = 32767
 
 
-def _thinned(points_: NDArray[np.float64], step: float) -> NDArray[np.intp]:
-    """Indices of the first point in each arc-length cell of size ``step``, and the last point.
+def packed(values: Any, dtype: str = "i2") -> Packed:
+    """``values`` (NaN for gaps) as ``protocol.Packed``: int16 on a grid of max |value| / 32767
+    (1e-4 for angles in [-pi, pi]), or float32."""
+    array = np.asarray(values, dtype=float).ravel()
+    if dtype == "f4":
+        return Packed.model_construct(dtype="f4", scale=1.0, data=_base64(array.astype("<f4")))
+    finite = np.isfinite(array)
+    top = float(np.abs(array[finite]).max()) if finite.any() else 0.0
+    scale = top / _INT16_TOP if top > 0 else 1.0
+    quantized = np.full(array.shape, _INT16_GAP, dtype="<i2")
+    quantized[finite] = np.rint(array[finite] / scale)
+    return Packed.model_construct(dtype="i2", scale=scale, data=_base64(quantized))
 
-    The chord error is step^2 / (8 R) for a radius of curvature R: 5e-4 rad for 0.02 rad steps where
-    the curve turns on a radius of 0.1 rad, a few hundredths of a pixel of p8.
-    """
-    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(points_, axis=0).T))])
-    cell = np.floor(arc / step)
-    keep = np.flatnonzero(np.diff(cell, prepend=-1.0) > 0)
-    return keep if keep[-1] == len(points_) - 1 else np.append(keep, len(points_) - 1)
+
+def packed_lines(lines: Iterable[Any], dtype: str = "i2") -> PackedLines:
+    """Polylines ((M, 2) arrays) joined with a NaN gap between them, packed per coordinate."""
+    joined: list[NDArray[np.float64]] = []
+    for line in lines:
+        if joined:
+            joined.append(_GAP)
+        joined.append(np.asarray(line, dtype=float).reshape(-1, 2))
+    xy = np.concatenate(joined) if joined else np.empty((0, 2))
+    return PackedLines.model_construct(x=packed(xy[:, 0], dtype), y=packed(xy[:, 1], dtype))
+
+
+_GAP = np.full((1, 2), np.nan)
+
+
+def _base64(array: NDArray[Any]) -> str:
+    return base64.b64encode(array.tobytes()).decode("ascii")
 
 
 def points(values: Any, digits: int | None = DIGITS) -> list[list[float]]:

@@ -499,7 +499,7 @@ async def server_alone(base: str, count: int) -> dict[str, list[float]]:
                 if message["type"] == "frame" and predicate(message):
                     return message
 
-        await ws.send(json.dumps({"type": "hello", "version": 1, "session": None}))
+        await ws.send(json.dumps({"type": "hello", "version": 2, "session": None}))
         first_frame = await until(lambda m: True)
         (d1, d2), geometry = first_frame["d"], first_frame["geometry"]
         for value in d1_values(count + 3, d1):

@@ -383,7 +383,7 @@ async def open_socket(
 
 
 async def hello(ws: ClientConnection) -> dict[str, Any]:
-    await ws.send(json.dumps({"type": "hello", "version": 1}))
+    await ws.send(json.dumps({"type": "hello", "version": 2}))
     welcome = json.loads(await ws.recv())
     if welcome.get("type") != "welcome":
         raise RuntimeError(f"no welcome: {welcome}")

@@ -162,7 +162,7 @@ class Student:
 async def student_run(student: Student, url: str, rate: float, seconds: float, start: float) -> None:
     ws = await connect(url, max_size=None, compression=None)
     student.socket = ws
-    await ws.send(json.dumps({"type": "hello", "version": 1}))
+    await ws.send(json.dumps({"type": "hello", "version": 2}))
     await ws.recv()  # welcome
     await ws.recv()  # the first frame
 
@@ -229,7 +229,7 @@ def proc_rss(pid: int) -> int:
 async def idle_sessions(url: str, count: int) -> None:
     for _ in range(count):
         async with connect(url, max_size=None) as ws:
-            await ws.send(json.dumps({"type": "hello", "version": 1}))
+            await ws.send(json.dumps({"type": "hello", "version": 2}))
             await ws.recv()
             await ws.recv()
 

@@ -22,10 +22,10 @@ from __future__ import annotations
 
 import functools
 import itertools
+import math
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.polynomial import polynomial as npoly
 from numpy.typing import NDArray
 
 from kinematics import model
@@ -40,6 +40,7 @@ TWO_PI = 2 * np.pi
 # Target arc length (radians, in the (alpha, beta) plane) between consecutive samples.
 SPACING = 0.01
 _FIRST_PASS = 97
+_FIRST_THETA = np.linspace(0, TWO_PI, _FIRST_PASS)
 # Roots of z^2 D this close to the unit circle are real zeros of D (a double zero spreads ~1e-8).
 _ON_CIRCLE = 1e-6
 # Complex roots this close to the circle are near-crossings: sampled densely around.
@@ -79,12 +80,11 @@ def _leg_form(geometry: Geometry, d: float, leg: int) -> Array:
 
 
 def _basis(angle: Array) -> Array:
-    return np.stack([np.ones_like(angle), np.cos(angle), np.sin(angle)], axis=-1)
-
-
-def _laurent(u: Array) -> NDArray[np.complex128]:
-    """u0 + u1 cos x + u2 sin x as ascending coefficients in z = exp(ix), times z."""
-    return np.array([(u[1] + 1j * u[2]) / 2, u[0], (u[1] - 1j * u[2]) / 2])
+    out = np.empty((*np.shape(angle), 3))
+    out[..., 0] = 1.0
+    out[..., 1] = np.cos(angle)
+    out[..., 2] = np.sin(angle)
+    return out
 
 
 def _closed_form(abc: Array) -> tuple[Array, Array, Array]:
@@ -96,17 +96,17 @@ def _closed_form(abc: Array) -> tuple[Array, Array, Array]:
 
 def _nearest_root(abc: Array, guess: float) -> float:
     """The root of A + B cos x + C sin x nearest to ``guess`` (returned near ``guess``)."""
-    phi, omega, _ = _closed_form(abc)
-    roots = np.array([phi + omega, phi - omega])
-    moves = np.mod(roots - guess + PI, TWO_PI) - PI
-    return float(guess + moves[np.argmin(np.abs(moves))])
+    a, b, c = (float(v) for v in abc)
+    phi, omega = math.atan2(c, b), math.atan2(math.sqrt(max(b * b + c * c - a * a, 0.0)), -a)
+    moves = [(root - guess + PI) % TWO_PI - PI for root in (phi + omega, phi - omega)]
+    return guess + min(moves, key=abs)
 
 
 def _circle_zeros(form: Array) -> tuple[Array, Array, Array]:
     """Real zeros of D(alpha) (merged, sorted), and near-real ones: (zeros, near, near widths)."""
-    a, b, c = (_laurent(form[:, j]) for j in range(3))
-    poly = np.convolve(b, b) + np.convolve(c, c) - np.convolve(a, a)
-    scale = np.abs(poly).max()
+    a, b, c = (_laurent_square(*column) for column in form.T.tolist())
+    poly = [bk + ck - ak for ak, bk, ck in zip(a, b, c, strict=True)]
+    scale = max(map(abs, poly))
     empty = np.array([])
     if scale == 0:
         return empty, empty, empty
@@ -114,20 +114,39 @@ def _circle_zeros(form: Array) -> tuple[Array, Array, Array]:
         poly = poly[1:-1]  # D is symmetric (c_-k = conj c_k): the degree drops at both ends
     if len(poly) < 2:
         return empty, empty, empty
-    z = npoly.polyroots(poly)
+    z = _roots(poly)
     log_modulus = np.abs(np.log(np.maximum(np.abs(z), 1e-300)))
     zeros = np.sort(np.angle(z[log_modulus < _ON_CIRCLE]))
     if zeros.size > 1:  # merge the two halves of a double zero (also across the seam)
-        gaps = np.diff(np.append(zeros, zeros[0] + TWO_PI))
+        gaps = np.diff(zeros, append=zeros[0] + TWO_PI)
         keep = gaps > _MERGE
         zeros = zeros[:1] if not keep.any() else zeros[np.roll(keep, 1)]
     near = (log_modulus >= _ON_CIRCLE) & (log_modulus < _NEAR_CIRCLE)
     return zeros, np.angle(z[near]), log_modulus[near]
 
 
-def _branch_points(form: Array, alpha: Array, sign: Array) -> Array:
+def _laurent_square(u0: float, u1: float, u2: float) -> list[complex]:
+    """(u0 + u1 cos x + u2 sin x)^2 as ascending coefficients in z = exp(ix), times z^2."""
+    p, q, r = complex(u1, u2) / 2, complex(u0), complex(u1, -u2) / 2
+    return [p * p, 2 * p * q, q * q + 2 * p * r, 2 * q * r, r * r]
+
+
+def _roots(ascending: list[complex]) -> NDArray[np.complex128]:
+    """The roots of a polynomial (ascending coefficients, nonzero leading one): companion eigenvalues."""
+    degree = len(ascending) - 1
+    companion = np.zeros((degree, degree), dtype=complex)
+    companion[1:, :-1] = np.eye(degree - 1)
+    companion[:, -1] = np.array(ascending[:-1]) / -ascending[-1]
+    return np.linalg.eigvals(companion)
+
+
+def _branch_points(form: Array, alpha: Array, sign: Array | float) -> Array:
+    """(alpha, phi + sign omega) for each alpha: the points of the curve above alpha."""
     phi, omega, _ = _closed_form(_basis(alpha) @ form)
-    return np.stack([alpha, phi + sign * omega], axis=-1)
+    out = np.empty((alpha.size, 2))
+    out[:, 0] = alpha
+    out[:, 1] = phi + sign * omega
+    return out
 
 
 def _polish_node(form: Array, alpha: float) -> Array | None:
@@ -178,17 +197,21 @@ class _Piece:
         self.hints, self.ends = hints, ends
 
     def points(self, theta: Array) -> Array:
+        """The curve at ``theta`` (sorted, from 0 to 2 pi), beta unwrapped along it."""
         if self.loop:
             alpha = self.lo + (self.hi - self.lo) * (1 - np.cos(theta)) / 2
-            sign = np.where(theta <= PI, 1.0, -1.0)
+            sign: Array | float = np.where(theta <= PI, 1.0, -1.0)
         else:
             alpha = self.lo + theta * (self.hi - self.lo) / TWO_PI
-            sign = np.full_like(theta, self.sign)
+            sign = self.sign
         out = _branch_points(self.form, alpha, sign)
         if self.loop:
-            for end, at in zip(self.ends, ((theta == 0) | (theta == TWO_PI), theta == PI), strict=True):
-                if end is not None:
-                    out[at, 1] = end
+            start, middle = self.ends
+            if start is not None:
+                out[theta == 0, 1] = start
+                out[theta == TWO_PI, 1] = start
+            if middle is not None:
+                out[theta == PI, 1] = middle
         steps = np.diff(out[:, 1])
         out[1:, 1] = out[0, 1] + np.cumsum(steps - TWO_PI * np.round(steps / TWO_PI))  # unwrap
         return out
@@ -199,8 +222,8 @@ class _Piece:
         first = np.arccos(np.clip(1 - 2 * (alpha - self.lo) / (self.hi - self.lo), -1, 1))
         return np.concatenate([first, TWO_PI - first])
 
-    def sample(self) -> Array:
-        theta = np.linspace(0, TWO_PI, _FIRST_PASS)
+    def sample(self, spacing: float) -> Array:
+        theta = _FIRST_THETA  # 0, pi and 2 pi among them
         fixed = [0.0, PI, TWO_PI] if self.loop else [0.0, TWO_PI]
         if self.hints is not None and self.hints[0].size:
             centres, widths = self.hints
@@ -210,16 +233,16 @@ class _Piece:
             dense = dense[(dense > self.lo) & (dense < self.hi)]
             theta = np.concatenate([theta, self._theta_of(dense)])
             fixed += list(self._theta_of(shifted[(shifted > self.lo) & (shifted < self.hi)]))
-        theta = _sorted_unique(theta)
+            theta = _sorted_unique(theta)
         first = self.points(theta)
         steps = np.hypot(*np.diff(first, axis=0).T)
         length = np.concatenate([[0.0], np.cumsum(steps)])
-        count = int(np.clip(np.ceil(length[-1] / SPACING), 16, 20000)) + 1
+        count = int(np.clip(np.ceil(length[-1] / spacing), 16, 20000)) + 1
         resampled = np.interp(np.linspace(0, length[-1], count), length, theta)
         return self.points(_sorted_unique(np.concatenate([resampled, fixed])))
 
 
-def _pieces(form: Array) -> tuple[list[_Piece], list[Array]]:
+def _pieces(form: Array, spacing: float) -> tuple[list[_Piece], list[Array]]:
     """The loops/branches of one curve and its degenerate parts (isolated points, vertical lines)."""
     zeros, near, widths = _circle_zeros(form)
     hints = (near, widths)
@@ -254,7 +277,7 @@ def _pieces(form: Array) -> tuple[list[_Piece], list[Array]]:
         if vertical[i]:  # the zero is double (1e-8 off): take it from the largest of A, B, C
             column = form[:, np.argmax(np.abs(form[1:]).sum(axis=0))]
             zero = _nearest_root(column, zero)
-            beta = np.linspace(-PI, PI, int(np.ceil(TWO_PI / SPACING)) + 1)
+            beta = np.linspace(-PI, PI, int(np.ceil(TWO_PI / spacing)) + 1)
             extras.append(np.stack([np.full_like(beta, zero), beta], axis=-1))
         elif not exists[i] and not exists[i - 1]:  # D touches 0 from below: an isolated point
             point = _branch_points(form, np.array([zero]), np.array([1.0]))[0]
@@ -272,32 +295,12 @@ def _cut(points: Array, form: Array) -> list[Array]:
     crossing = np.flatnonzero((cells[1:] != cells[:-1]).any(axis=1))
     if not crossing.size:  # the whole polyline lies in one cell
         return [_fold(points, TWO_PI * cells[len(points) // 2])]
-    rows: list[Array] = []
-    flags: list[NDArray[np.bool_]] = []
-    previous = 0
-    for i in crossing:
-        rows.append(points[previous:i + 1])
-        flags.append(np.zeros(i + 1 - previous, dtype=bool))
-        a, b = points[i], points[i + 1]
-        events = []
-        for axis in (0, 1):
-            low, high = sorted((cells[i, axis], cells[i + 1, axis]))
-            for k in range(low, high):
-                seam = (2 * k + 1) * PI
-                events.append((float(np.clip((seam - a[axis]) / (b[axis] - a[axis]), 0, 1)), axis, seam))
-        for t, axis, seam in sorted(events):
-            point = a + t * (b - a)
-            point[axis] = seam
-            abc = (_basis(np.array([seam])) @ form)[0] if axis == 0 else form @ _basis(np.array([seam]))[0]
-            point[1 - axis] = _nearest_root(abc, point[1 - axis])
-            rows.append(point[None, :])
-            flags.append(np.ones(1, dtype=bool))
-        previous = i + 1
-    rows.append(points[previous:])
-    flags.append(np.zeros(len(points) - previous, dtype=bool))
-    joined, cut = np.concatenate(rows), np.concatenate(flags)
+    after, seam_points = _seam_points(points, cells, crossing, form)
+    joined = np.insert(points, after + 1, seam_points, axis=0)
+    cut = np.insert(np.zeros(len(points), dtype=bool), after + 1, True)
     # Drop repeated points (a sample that was on a seam already), keeping the cut mark.
-    repeat = np.concatenate([[False], np.abs(np.diff(joined, axis=0)).max(axis=1) < 1e-12])
+    repeat = np.zeros(len(joined), dtype=bool)
+    repeat[1:] = np.abs(np.diff(joined, axis=0)).max(axis=1) < 1e-12
     keep = ~repeat | cut
     keep[np.flatnonzero(repeat & cut) - 1] = False
     joined, cut = joined[keep], cut[keep]
@@ -313,6 +316,35 @@ def _cut(points: Array, form: Array) -> list[Array]:
     return out
 
 
+def _seam_points(points: Array, cells: NDArray[np.int_], crossing: NDArray[np.intp], form: Array
+                 ) -> tuple[NDArray[np.intp], Array]:
+    """Where the polyline meets the seams between ``points[i]`` and ``points[i + 1]``, for each
+    ``i`` in ``crossing``: (the ``i`` of each seam point, the (E, 2) seam points), in order along
+    the polyline. The crossing is interpolated, then its other coordinate is put on the curve in
+    closed form (the nearest root of A + B cos x + C sin x on that seam line).
+    """
+    low = np.minimum(cells[crossing], cells[crossing + 1])
+    seams_per = np.abs(cells[crossing + 1] - cells[crossing]).ravel()  # per (crossing, axis)
+    group = np.repeat(np.arange(seams_per.size), seams_per)
+    within = np.arange(group.size) - np.repeat(np.cumsum(seams_per) - seams_per, seams_per)
+    after, axis = crossing[group // 2], group % 2
+    seam = (2 * (low.ravel()[group] + within) + 1) * PI
+    a, b = points[after], points[after + 1]
+    rows = np.arange(group.size)
+    t = np.clip((seam - a[rows, axis]) / (b[rows, axis] - a[rows, axis]), 0, 1)
+    order = np.lexsort((seam, axis, t, after))
+    after, axis, seam, rows = after[order], axis[order], seam[order], rows[: order.size]
+    seam_points = a[order] + t[order, None] * (b[order] - a[order])
+    seam_points[rows, axis] = seam
+    basis = _basis(seam)
+    abc = np.where((axis == 0)[:, None], basis @ form, basis @ form.T)  # e at alpha = seam / beta = seam
+    phi, omega, _ = _closed_form(abc)
+    guess = seam_points[rows, 1 - axis]
+    moves = np.mod(np.stack([phi + omega, phi - omega]) - guess + PI, TWO_PI) - PI
+    seam_points[rows, 1 - axis] = guess + np.where(np.abs(moves[0]) <= np.abs(moves[1]), moves[0], moves[1])
+    return after, seam_points
+
+
 def _fold(piece: Array, shift: Array) -> Array:
     folded = piece - shift
     folded[np.abs(folded - PI) < 1e-9] = PI
@@ -320,24 +352,27 @@ def _fold(piece: Array, shift: Array) -> Array:
     return np.clip(folded, -PI, PI)
 
 
-def constraint_curve_polylines(geometry: Geometry, d: float, leg: int) -> Polylines:
-    """The polylines of one constraint curve, e_leg = 0 with leg length d (leg 0 or 1), in [-pi, pi]^2.
+def constraint_curve_polylines(geometry: Geometry, d: float, leg: int, spacing: float = SPACING) -> Polylines:
+    """The polylines of one constraint curve, e_leg = 0 with leg length d (leg 0 or 1), in [-pi, pi]^2,
+    a sample per ``spacing`` of arc length (radians in the (alpha, beta) plane).
 
     Remembered (read-only arrays): curve (1) depends on d1 alone and curve (2) on d2 alone, so while a
     student drags one slider the other curve is not recomputed.
     """
     if leg not in (0, 1):
         raise ValueError(f"leg must be 0 or 1 (got {leg!r})")
-    return _polylines(geometry, float(d), leg)
+    if not spacing > 0:
+        raise ValueError(f"spacing must be > 0 (got {spacing!r})")
+    return _polylines(geometry, float(d), leg, float(spacing))
 
 
 @functools.lru_cache(maxsize=256)
-def _polylines(geometry: Geometry, d: float, leg: int) -> Polylines:
+def _polylines(geometry: Geometry, d: float, leg: int, spacing: float) -> Polylines:
     form = _leg_form(geometry, d, leg)
-    pieces, extras = _pieces(form)
+    pieces, extras = _pieces(form, spacing)
     out: list[Array] = []
     for piece in pieces:
-        out.extend(_cut(piece.sample(), form))
+        out.extend(_cut(piece.sample(spacing), form))
     for extra in extras:
         out.extend(_cut(extra, form) if np.ptp(extra) > 0 else [np.clip(extra, -PI, PI)])
     for line in out:
@@ -376,23 +411,30 @@ def circular_mean(angles: Array) -> float:
 
 def intersection_points(solution: ForwardSolution) -> tuple[Array, NDArray[np.int_]]:
     """The distinct real solutions of ``solution`` as (K, 2) (alpha, beta), and their multiplicities."""
+    alpha, beta = solution.alpha.real.tolist(), solution.beta.real.tolist()
+    real = solution.real.tolist()
     points, multiplicity = [], []
     for cluster in solution.clusters:
-        members = list(cluster)
-        if not solution.real[members].all():
-            continue
-        points.append([circular_mean(solution.alpha[members].real),
-                       circular_mean(solution.beta[members].real)])
-        multiplicity.append(len(members))
+        if all(real[i] for i in cluster):
+            points.append([_mean_angle([alpha[i] for i in cluster]), _mean_angle([beta[i] for i in cluster])])
+            multiplicity.append(len(cluster))
     array = np.array(points, dtype=float).reshape(-1, 2)
     return array, np.array(multiplicity, dtype=int)
 
 
-def constraint_curves(geometry: Geometry, d1: float, d2: float,
-                      solution: ForwardSolution | None = None) -> ConstraintCurves:
+def _mean_angle(angles: list[float]) -> float:
+    """``circular_mean`` of a few floats, without numpy's per-call cost."""
+    centre = angles[0]
+    mean = centre + sum((a - centre + PI) % TWO_PI - PI for a in angles) / len(angles)
+    return PI - (PI - mean) % TWO_PI
+
+
+def constraint_curves(geometry: Geometry, d1: float, d2: float, solution: ForwardSolution | None = None,
+                      spacing: float = SPACING) -> ConstraintCurves:
     """Curves (1) and (2), their intersections (= the real solutions) and any shared component.
 
     ``solution`` (``solve(geometry, d1, d2)``) may be passed in when the caller has it already.
+    ``spacing``: arc length between samples (a panel needs about a pixel's worth, not more).
 
     >>> from kinematics import preset
     >>> len(constraint_curves(preset("paper-default"), 0.314, 0.242).intersections)
@@ -403,8 +445,8 @@ def constraint_curves(geometry: Geometry, d1: float, d2: float,
     elif (solution.geometry, solution.d1, solution.d2) != (geometry, float(d1), float(d2)):
         raise ValueError("solution is not solve(geometry, d1, d2)")
     d1, d2 = solution.d1, solution.d2
-    curve1 = constraint_curve_polylines(geometry, d1, 0)
-    curve2 = constraint_curve_polylines(geometry, d2, 1)
+    curve1 = constraint_curve_polylines(geometry, d1, 0, spacing)
+    curve2 = constraint_curve_polylines(geometry, d2, 1, spacing)
     points, multiplicity = intersection_points(solution)
     shared: Polylines = ()
     if solution.status == "self-motion":

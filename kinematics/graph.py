@@ -177,12 +177,17 @@ def polynomial_graph(geometry: Geometry, d1: float, d2: float, samples: int = 72
     scale, raw_scale = float(np.abs(value).max()), float(np.abs(raw).max())
     zero_graph = _is_identically_zero(geometry, d1, d2, coefficients)
     if not zero_graph and scale > 0:
-        roots = polynomial_roots(coefficients)
-        if solution is None and _separated(roots):
+        if solution is not None and solution.status != "self-motion" and _separated(solution.alpha):
+            # solve's roots are Eq. (3)'s, polished: all simple, the real ones are the zeros
+            real = solution.real & np.isfinite(solution.alpha)
+            zeros = [(float(a), 1) for a in np.sort(solution.alpha[real].real)]
+            singular = [False] * len(zeros)
+        elif solution is None and _separated(roots := polynomial_roots(coefficients)):
             real = np.isfinite(roots) & (np.abs(roots.imag) < SEPARATION / 2)
             zeros = [(float(a), 1) for a in np.sort(roots[real].real)]
             singular = [False] * len(zeros)
         else:
+            roots = polynomial_roots(coefficients)
             solution = solution if solution is not None else solve(geometry, d1, d2)
             zero_graph = solution.status == "self-motion"
             zeros, singular = ([], []) if zero_graph else _zeros_from_solution(solution, roots)

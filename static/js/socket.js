@@ -1,4 +1,4 @@
-// The one websocket of this tab (docs/protocol.md, version 1).
+// The one websocket of this tab (docs/protocol.md, version 2).
 //
 // - hello carries the session id kept in sessionStorage, so a reload or a reconnect restores the
 //   student's state (sessionStorage is per tab: two tabs are two students).
@@ -12,7 +12,7 @@
 //   back the new session's default frames until the restored state arrives, so nothing jumps.
 //   Only the trails start afresh.
 
-const PROTOCOL_VERSION = 1;
+const PROTOCOL_VERSION = 2;
 const SESSION_KEY = "upslab.session";
 const LAST_KEY = "upslab.last";
 const BUSY_BYTES = 64 * 1024;

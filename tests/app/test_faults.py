@@ -128,7 +128,7 @@ WS_CASES: list[tuple[str, str, str, str]] = (
          "at most"),
         ("oversized in bytes", json.dumps({"type": "reset", "pad": "é" * 9000}, ensure_ascii=False),
          "message", "at most"),
-        ("second hello", '{"type": "hello", "version": 1}', "type", "hello"),
+        ("second hello", '{"type": "hello", "version": 2}', "type", "hello"),
     ]
 )
 
@@ -519,7 +519,7 @@ def test_churn_leaves_no_sessions_memory_or_threads_behind() -> None:
 
     async def cycle(wait_frame: bool) -> None:
         ws = await websockets.connect(server.ws, max_size=None)
-        await ws.send('{"type": "hello", "version": 1}')
+        await ws.send('{"type": "hello", "version": 2}')
         assert json.loads(await ws.recv())["type"] == "welcome"
         if wait_frame:
             await ws.recv()
@@ -527,7 +527,7 @@ def test_churn_leaves_no_sessions_memory_or_threads_behind() -> None:
 
     async def abandon() -> None:  # connect, then vanish without a close handshake
         ws = await websockets.connect(server.ws, max_size=None)
-        await ws.send('{"type": "hello", "version": 1}')
+        await ws.send('{"type": "hello", "version": 2}')
         await ws.recv()
         await ws.recv()
         ws.transport.abort()

@@ -72,7 +72,7 @@ def test_rest_from_the_openapi_schema(case: schemathesis.Case, errors: Errors) -
 def student() -> Iterator[ClientConnection]:
     server = LiveServer(create_app(Settings(viser=False, compute_processes=0)))
     ws = connect(server.ws, max_size=None, open_timeout=10)
-    ws.send('{"type": "hello", "version": 1}')
+    ws.send('{"type": "hello", "version": 2}')
     assert json.loads(ws.recv(10))["type"] == "welcome"
     assert json.loads(ws.recv(10))["type"] == "frame"
     yield ws

@@ -63,7 +63,7 @@ def test_the_allow_list_replaces_same_origin() -> None:
 
     async def scenario() -> None:
         ws = await open_socket(server.ws, origin="https://course.example.org")
-        await ws.send('{"type": "hello", "version": 1}')
+        await ws.send('{"type": "hello", "version": 2}')
         assert json.loads(await ws.recv())["type"] == "welcome"
         with pytest.raises(websockets.exceptions.InvalidStatus):
             await websockets.connect(server.ws, origin=f"http://127.0.0.1:{server.port}")  # type: ignore[arg-type]

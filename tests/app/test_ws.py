@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import base64
 import json
 import socket
 import threading
@@ -11,16 +12,21 @@ from collections.abc import Iterator
 from typing import Any
 
 import httpx
+import numpy as np
 import pytest
 import uvicorn
 import websockets
 from fastapi import FastAPI
 from websockets.asyncio.client import ClientConnection, connect
 
+from app import protocol, views
 from app.engine import Engine, LocusCache, WorkerPool
 from app.main import create_app
 from app.settings import Settings
-from kinematics import Geometry
+from kinematics import Geometry, preset
+from kinematics.curves import constraint_curves
+from kinematics.graph import polynomial_graph
+from kinematics.singular import singular_locus
 from kinematics.tracking import Tracker
 
 SLOW_R = 0.31  # a geometry whose singular locus takes SLOW_SECONDS (see ``slow_engine``)
@@ -114,7 +120,7 @@ class Student:
     @classmethod
     async def join(cls, live: LiveServer, session: str | None = None) -> Student:
         ws = await open_socket(live.ws, max_size=None)
-        await ws.send(json.dumps({"type": "hello", "version": 1, "session": session}))
+        await ws.send(json.dumps({"type": "hello", "version": 2, "session": session}))
         welcome = json.loads(await ws.recv())
         assert welcome["type"] == "welcome", welcome
         frame = json.loads(await ws.recv())
@@ -145,7 +151,7 @@ def test_hello_welcome_and_a_full_first_frame(live: LiveServer) -> None:
     async def scenario() -> None:
         student = await Student.join(live)
         welcome, frame = student.welcome, student.first
-        assert welcome["version"] == 1 and len(welcome["session"]) >= 32
+        assert welcome["version"] == protocol.VERSION == 2 and len(welcome["session"]) >= 32
         view = welcome["viser_url"].removeprefix("viser/s/").rstrip("/")
         assert welcome["viser_url"] == f"viser/s/{view}/" and view != welcome["session"]  # see test_security
         assert {p["name"] for p in welcome["presets"]} >= {"paper-default", "paper-aligned-0"}
@@ -167,6 +173,44 @@ def test_hello_welcome_and_a_full_first_frame(live: LiveServer) -> None:
     run(scenario())
 
 
+def test_the_packed_views_are_the_engines_curves_and_samples(live: LiveServer) -> None:
+    """p8, p7 and p2 travel packed (docs/protocol.md): decoded, they are kinematics' own numbers."""
+    async def scenario() -> None:
+        student = await Student.join(live)
+        frame, geometry = student.first, preset("paper-default")
+        curves = constraint_curves(geometry, 0.314, 0.242, spacing=views.CURVE_SPACING)
+        wires = frame["curves"]
+        for wire, lines in ((wires["curve1"], curves.curve1), (wires["curve2"], curves.curve2)):
+            x, y = unpack(wire["x"]), unpack(wire["y"])
+            expected = np.concatenate([np.vstack([line, [np.nan, np.nan]]) for line in lines])[:-1]
+            assert x.shape == y.shape == (len(expected),)
+            np.testing.assert_array_equal(np.isnan(x), np.isnan(expected[:, 0]))
+            assert np.nanmax(np.abs(x - expected[:, 0])) <= wire["x"]["scale"] / 2 <= 1e-4 / 2
+            assert np.nanmax(np.abs(y - expected[:, 1])) <= wire["y"]["scale"] / 2 <= 1e-4 / 2
+        assert unpack(frame["curves"]["shared"]["x"]).size == 0
+        graph = polynomial_graph(geometry, 0.314, 0.242, samples=views.POLYNOMIAL_SAMPLES)
+        value = unpack(frame["polynomial"]["value"])
+        assert np.abs(value - graph.value).max() <= frame["polynomial"]["value"]["scale"] / 2
+        assert np.abs(unpack(frame["polynomial"]["alpha"]) - graph.alpha).max() < 1e-4
+        locus = singular_locus(geometry)
+        singular = np.stack([unpack(frame["singular"]["curves"][k]) for k in "xy"], axis=-1)
+        expected = np.concatenate([np.vstack([line, [np.nan, np.nan]]) for line in locus.curves])[:-1]
+        assert frame["singular"]["curves"]["x"]["dtype"] == "f4"  # float32: 1e-3 diamonds survive a zoom
+        np.testing.assert_allclose(singular, expected, rtol=1e-7, atol=1e-7)
+        await student.close()
+
+    run(scenario())
+
+
+def unpack(packed: dict[str, Any]) -> np.ndarray:
+    """docs/protocol.md, Packed: base64 of int16 (times scale, -32768 a gap) or float32."""
+    raw = base64.b64decode(packed["data"])
+    if packed["dtype"] == "f4":
+        return np.frombuffer(raw, dtype="<f4").astype(float)
+    ints = np.frombuffer(raw, dtype="<i2")
+    return np.where(ints == -32768, np.nan, ints * packed["scale"])
+
+
 def test_set_lengths_updates_and_carries_only_what_changed(live: LiveServer) -> None:
     async def scenario() -> None:
         student = await Student.join(live)
@@ -174,7 +218,8 @@ def test_set_lengths_updates_and_carries_only_what_changed(live: LiveServer) -> 
         frame, _ = await student.frame_at([0.3, 0.25])
         assert frame["seq"] == student.first["seq"] + 1
         assert "geometry" not in frame and "singular" not in frame and "trails" not in frame
-        assert len(frame["solutions"]) == 8 and frame["curves"]["curve1"] and frame["polynomial"]["value"]
+        assert len(frame["solutions"]) == 8
+        assert unpack(frame["curves"]["curve1"]["x"]).size > 100 and unpack(frame["polynomial"]["value"]).size
         complex_label = next(s["label"] for s in frame["solutions"] if not s["real"])
         await student.send(type="select", label=complex_label)
         chosen = await student.receive()
@@ -199,7 +244,7 @@ def test_bad_input_is_an_error_and_the_session_survives(live: LiveServer) -> Non
             ("{", "message"),
             (b"\x00\x01", "message"),
             (json.dumps({"type": "set_lengths", "d": [0.3, 0.2], "pad": "x" * 20000}), "message"),
-            (json.dumps({"type": "hello", "version": 1}), "type"),
+            (json.dumps({"type": "hello", "version": 2}), "type"),
         ]
         for message, field in bad:
             await student.socket.send(message)
@@ -344,7 +389,7 @@ def test_origin_allow_list(live: LiveServer) -> None:
             await connect(live.ws, origin="http://evil.example")  # type: ignore[arg-type]
         assert refused.value.response.status_code == 403
         ws = await open_socket(live.ws, origin=f"http://127.0.0.1:{live.port}")
-        await ws.send(json.dumps({"type": "hello", "version": 1}))
+        await ws.send(json.dumps({"type": "hello", "version": 2}))
         assert json.loads(await ws.recv())["type"] == "welcome"
         await ws.close()
 

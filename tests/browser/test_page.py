@@ -446,9 +446,12 @@ def test_p7_marks_double_and_triple_zeros(lab: Lab) -> None:
         const s = upslab.state, alpha = [], value = [];
         for (let i = 0; i <= 200; i += 1) { const a = -Math.PI + i * Math.PI / 100;
             alpha.push(a); value.push((a - 1) ** 2 * (a + 1) ** 3 * a / 40); }
+        const packed = (values) => ({dtype: "f4", scale: 1, data: btoa(String.fromCharCode(
+            ...new Uint8Array(new Float32Array(values).buffer)))});  // docs/protocol.md, Packed
         upslab.store.applyFrame({type: "frame", seq: s.seq + 1000, d: s.d, selected: s.selected, pose: s.pose,
-            polynomial: {alpha, value, zeros: [{alpha: -1, multiplicity: 3}, {alpha: 0, multiplicity: 1},
-                                               {alpha: 1, multiplicity: 2}]}});
+            polynomial: {alpha: packed(alpha), value: packed(value),
+                         zeros: [{alpha: -1, multiplicity: 3}, {alpha: 0, multiplicity: 1},
+                                 {alpha: 1, multiplicity: 2}]}});
     }""")
     lab.wait_rendered()
     zeros = page.evaluate("""() => { const t = upslab.plots.p7.data.find((t) => t.name === 'real zeros');
@@ -471,9 +474,10 @@ def test_self_motion_is_highlighted_in_p8(lab: Lab) -> None:
     state = lab.state()
     shared = page.evaluate("""() => {
         const t = upslab.plots.p8.data.find((t) => t.name.startsWith('shared'));
-        return {n: t.x.filter((v) => v !== null).length, width: t.line.width, dash: t.line.dash,
+        return {n: Array.from(t.x).filter((v) => v !== null && !Number.isNaN(v)).length, width: t.line.width,
+                dash: t.line.dash,
                 visible: t.visible}; }""")
-    assert state["curves"]["shared"], "the engine reports no shared component here"
+    assert state["curves"]["shared"]["x"]["data"], "the engine reports no shared component here"
     assert shared["n"] > 10 and shared["width"] >= 5
     assert shared["dash"] == "dash" and shared["visible"] is True
     present = {s["label"] for s in state["solutions"]}

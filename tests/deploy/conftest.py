@@ -204,7 +204,7 @@ class Student:
         url = self.cluster.ws_url.rsplit("/", 1)[0] + "/" + path
         self.ws = connect(url, additional_headers={"Cookie": self.cookie}, proxy=None, open_timeout=5)
         asked = session if session is not None else self.session
-        self.send({"type": "hello", "version": 1, "session": asked})
+        self.send({"type": "hello", "version": 2, "session": asked})
         self.welcome = self.receive("welcome")
         self.session = self.welcome["session"]
         return self.ws.response.headers["x-upslab-instance"]

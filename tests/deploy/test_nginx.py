@@ -140,6 +140,8 @@ def test_killing_one_instance_moves_only_its_students_who_get_their_state_back(
                 placed[name].append(student)
 
         started = time.monotonic()
+        workers = _children(cluster.instance("A").process.pid)
+        assert workers, "instance A has no compute worker processes"
         cluster.instance("A").kill()
 
         # B's students notice nothing: same socket, same session, frames keep coming.
@@ -173,6 +175,12 @@ def test_killing_one_instance_moves_only_its_students_who_get_their_state_back(
             assert student.get(student.welcome["viser_url"]).status_code == 200
         moved = time.monotonic() - started
         assert moved < 30, f"failover took {moved:.1f} s"
+        # The killed server's compute workers do not live on as orphans (they watch their parent).
+        deadline = time.monotonic() + 10
+        while any(Path(f"/proc/{pid}").exists() for pid in workers) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        alive = [pid for pid in workers if Path(f"/proc/{pid}").exists()]
+        assert not alive, f"worker processes {alive} outlived their killed server"
         assert httpx.get(cluster.instance("B").url + "/healthz", trust_env=False).json()["sessions"] >= 6
     finally:
         for student in students:
@@ -198,3 +206,9 @@ def _other_point(welcome: dict, current: list[float]) -> list[float]:
         if list(point["d"]) != list(current):
             return list(point["d"])
     return [current[0] * 1.01, current[1]]
+
+
+def _children(pid: int) -> list[int]:
+    """The processes ``pid`` started (the server's compute workers, the multiprocessing tracker)."""
+    return [int(child) for task in Path(f"/proc/{pid}/task").iterdir()
+            for child in (task / "children").read_text().split()]

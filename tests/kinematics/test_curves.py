@@ -137,7 +137,8 @@ def test_intersections_are_the_real_solutions_and_where_the_polylines_cross(name
     for point in distinct:
         assert np.abs(_wrap(curves.intersections - point)).max(axis=1).min() < 1e-9
     for crossing, point in zip(crossings, refined, strict=True):
-        assert np.abs(_wrap(crossing - point)).max() < 1e-3  # the crossing is where it should be
+        # the crossing is where it should be, up to the chord error (quadratic in the spacing)
+        assert np.abs(_wrap(crossing - point)).max() < 10 * SPACING**2
 
 
 def test_fig2_four_simple_intersections():

@@ -3,9 +3,10 @@
 // shared by both curves (self-motion, section 4.2) is drawn thick, dashed and purple.
 
 import { CURVE1, CURVE2, OUTLINE, PLANE_BG, SELECTED, SHARED, hexOf, nameOf, outlineWidth } from "../colors.js";
-import { PI, PI_TICKS, axis, baseLayout, bindLabelClicks, draw, followSize, joinPolylines, wrap } from "../plot.js";
+import { PI, PI_TICKS, axis, baseLayout, bindLabelClicks, draw, followSize, wrap } from "../plot.js";
+import { hasPoints, unpackLines } from "../packed.js";
 
-const NO_CURVES = { curve1: [], curve2: [], intersections: [], shared: [] };
+const NO_CURVES = { curve1: null, curve2: null, intersections: [], shared: null };
 
 export function createConstraintPlane(container, { onSelect }) {
   const gd = container;
@@ -15,16 +16,16 @@ export function createConstraintPlane(container, { onSelect }) {
 
   function curveTraces(curves) {
     if (cached.curves === curves) return cached.traces; // same object: let Plotly skip the diff
-    const shared = curves.shared ?? [];
+    const shared = hasPoints(curves.shared);
     const points = curves.intersections ?? [];
     const traces = [
-      { type: "scatter", mode: "lines", name: "curve (1)", ...joinPolylines(curves.curve1),
+      { type: "scatter", mode: "lines", name: "curve (1)", ...unpackLines(curves.curve1),
         line: { color: CURVE1, width: 2 }, hoverinfo: "skip", showlegend: true },
-      { type: "scatter", mode: "lines", name: "curve (2)", ...joinPolylines(curves.curve2),
+      { type: "scatter", mode: "lines", name: "curve (2)", ...unpackLines(curves.curve2),
         line: { color: CURVE2, width: 2 }, hoverinfo: "skip", showlegend: true },
-      { type: "scatter", mode: "lines", name: "shared (self-motion)", ...joinPolylines(shared),
+      { type: "scatter", mode: "lines", name: "shared (self-motion)", ...unpackLines(curves.shared),
         line: { color: SHARED, width: 7, dash: "dash" }, opacity: 0.9, hoverinfo: "skip",
-        showlegend: shared.length > 0, visible: shared.length > 0 ? true : "legendonly" },
+        showlegend: shared, visible: shared ? true : "legendonly" },
       { type: "scatter", mode: "markers", name: "intersections",
         x: points.map((p) => p[0]), y: points.map((p) => p[1]),
         marker: { symbol: "circle-open", size: 15, color: OUTLINE, line: { width: 1.5 } },

@@ -4,7 +4,8 @@
 // position is always sent on release.
 
 import { SINGULAR, SQUARE, OUTLINE } from "../colors.js";
-import { axis, baseLayout, clientToData, dataToClient, draw, followSize, joinPolylines } from "../plot.js";
+import { axis, baseLayout, clientToData, dataToClient, draw, followSize } from "../plot.js";
+import { unpackLines } from "../packed.js";
 
 const GRAB_PX = { mouse: 14, pen: 16, touch: 26 }; // how close to the square a press grabs it
 const CLICK_PX = 5;                                // a press that moves less than this is a click
@@ -191,7 +192,10 @@ export function createDPlane(container, { sendLengthsNow }) {
 function fitView(singular, d, limits) {
   const xs = [];
   const ys = [];
-  for (const line of singular.curves ?? []) for (const [x, y] of line) { xs.push(x); ys.push(y); }
+  const curves = unpackLines(singular.curves);
+  for (let i = 0; i < curves.x.length; i += 1) {
+    if (!Number.isNaN(curves.x[i])) { xs.push(curves.x[i]); ys.push(curves.y[i]); }
+  }
   for (const [x, y] of [...(singular.cusps ?? []), ...(singular.isolated_points ?? [])]) { xs.push(x); ys.push(y); }
   if (!xs.length) return null;
   if (d) { xs.push(d[0]); ys.push(d[1]); }
@@ -217,11 +221,11 @@ function differs(a, b) {
 }
 
 function emptySingular() {
-  return buildSingular({ curves: [], cusps: [], isolated_points: [] });
+  return buildSingular({ curves: null, cusps: [], isolated_points: [] });
 }
 
 function buildSingular(singular) {
-  const curves = joinPolylines(singular.curves);
+  const curves = unpackLines(singular.curves);
   const cusps = singular.cusps ?? [];
   const isolated = singular.isolated_points ?? [];
   return [

@@ -4,6 +4,7 @@
 
 import { OUTLINE, hexOf } from "../colors.js";
 import { PI, PI_TICKS, axis, baseLayout, draw, followSize, wrap } from "../plot.js";
+import { unpack } from "../packed.js";
 
 const SYMBOLS = { 1: "circle", 2: "diamond", 3: "star" };
 const SIZES = { 1: 12, 2: 17, 3: 21 };
@@ -31,12 +32,12 @@ export function createPolynomial(container) {
     update(state, changed) {
       if (drawn && !(changed.has("polynomial") || changed.has("solutions") || changed.has("status"))) return undefined;
       drawn = true;
-      const poly = state.polynomial ?? { alpha: [], value: [], zeros: [] };
+      const poly = state.polynomial ?? { alpha: null, value: null, zeros: [] };
       const zeros = poly.zeros ?? [];
       const mult = (z) => Math.max(1, z.multiplicity ?? 1);
       const traces = [
         {
-          type: "scatter", mode: "lines", name: "polynomial (3)", x: poly.alpha, y: poly.value,
+          type: "scatter", mode: "lines", name: "polynomial (3)", x: unpack(poly.alpha), y: unpack(poly.value),
           line: { color: "#2b2d33", width: 2 },
           hovertemplate: "α = %{x:.4f} rad<br>value = %{y:.4g}<extra></extra>",
         },
