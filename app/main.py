@@ -48,6 +48,7 @@ def create_app(settings: Settings | None = None, engine: Engine | None = None) -
     app.state.lab = lab
     app.state.instance = instance_name(settings)
     metrics.set_instance(app.state.instance)
+    app.add_middleware(routes.BodyLimit, limit=settings.max_body_bytes)  # inner: its 413 is an app error
     app.middleware("http")(routes.security_headers)
     app.add_middleware(InstanceMiddleware, instance=app.state.instance)  # outermost: sees every answer
     routes.add_error_handlers(app)

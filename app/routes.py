@@ -18,6 +18,7 @@ from typing import Annotated, Any
 
 import plotly
 from fastapi import APIRouter, FastAPI, HTTPException, Request
+from fastapi.exception_handlers import http_exception_handler
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import (
     FileResponse,
@@ -30,6 +31,8 @@ from fastapi.responses import (
 from fastapi.staticfiles import StaticFiles
 from plotly.offline import get_plotlyjs_version
 from pydantic import BaseModel, ConfigDict, Field, field_validator
+from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from app import metrics, protocol, serialize, views
 from app.lab import Lab
@@ -247,11 +250,51 @@ def add_error_handlers(app: FastAPI) -> None:
             detail.append({"loc": loc, "field": field, "msg": msg, "type": item.get("type")})
         return JSONResponse({"detail": detail}, status_code=422)
 
+    @app.exception_handler(StarletteHTTPException)
+    async def http_error(request: Request, error: StarletteHTTPException) -> Response:
+        if error.status_code == 413:  # a chunked body over the limit (BodyLimit)
+            return body_too_large(app.state.lab.settings.max_body_bytes)
+        return await http_exception_handler(request, error)
+
     @app.exception_handler(GeometryError)
     async def refused_geometry(request: Request, error: GeometryError) -> JSONResponse:
         detail = [{"loc": ["body", error.field], "field": error.field, "msg": str(error),
                    "type": "value_error"}]
         return JSONResponse({"detail": detail}, status_code=422)
+
+
+def body_too_large(limit: int) -> JSONResponse:
+    detail = [{"loc": ["body"], "field": "body", "msg": f"a request body must be at most {limit} bytes",
+               "type": "too_large"}]
+    return JSONResponse({"detail": detail}, status_code=413)
+
+
+class BodyLimit:
+    """REST bodies over ``limit`` bytes get 413 naming the rule: at once when Content-Length says
+    so, else as soon as the chunks read add up to more (nothing bigger is ever held in memory)."""
+
+    def __init__(self, app: ASGIApp, limit: int) -> None:
+        self.app, self.limit = app, limit
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        declared = dict(scope.get("headers", ())).get(b"content-length", b"")
+        if declared.isdigit() and int(declared) > self.limit:
+            await body_too_large(self.limit)(scope, receive, send)
+            return
+        received = 0
+
+        async def counted() -> Message:
+            nonlocal received
+            message = await receive()
+            received += len(message.get("body", b""))
+            if received > self.limit:  # handled (``http_error``) inside the app: the same 413
+                raise HTTPException(status_code=413)
+            return message
+
+        await self.app(scope, counted, send)
 
 
 async def security_headers(request: Request, call_next: Callable[[Request], Awaitable[Response]]) -> Response:

@@ -39,6 +39,8 @@ class Settings(BaseSettings):
     compute_budget_seconds: float = Field(10.0, gt=0)
     # Websocket text frames longer than this are refused with an error message.
     max_message_bytes: int = Field(16 * 1024, ge=256)
+    # REST request bodies longer than this are refused (413) before they are read whole.
+    max_body_bytes: int = Field(64 * 1024, ge=1024)
     # Run the loopback viser server behind /viser/ (off only for tests that do not need it).
     viser: bool = True
     # The page's folder; None: the installed ``static`` package (or the repository's static/).

@@ -18,6 +18,7 @@ import warnings
 from collections.abc import Iterator
 from typing import Any
 
+import httpx
 import pytest
 import websockets
 
@@ -265,11 +266,35 @@ def test_bad_rest_bodies_are_a_422_naming_the_field(client: TestClient, url: str
     assert first["field"] == field and rule in first["msg"], first
 
 
+@pytest.mark.parametrize("url", ["/api/solve", "/api/singular", "/api/curves", "/api/track"])
+def test_oversized_rest_bodies_are_refused_before_they_are_read(live: LiveServer, url: str) -> None:
+    """Over 64 KiB (``UPSLAB_MAX_BODY_BYTES``): 413 naming the body and the limit, whether the size
+    is declared (Content-Length) or the body streams in chunks; then the server answers as usual."""
+    limit = Settings().max_body_bytes
+    declared = '{"d": [0.3, 0.2], "path": [' + ",".join(["[0.3, 0.2]"] * 8000) + "]}"
+    assert len(declared) > limit
+
+    def chunks() -> Iterator[bytes]:
+        yield b'{"d": [0.3, 0.2], "pad": "'
+        for _ in range(200):
+            yield b"x" * 1000
+        yield b'"}'
+
+    with httpx.Client(base_url=live.http) as http:
+        for body in (declared, chunks()):
+            response = http.post(url, content=body, headers={"content-type": "application/json"})
+            assert response.status_code == 413, response.text
+            (detail,) = response.json()["detail"]
+            assert detail["field"] == "body" and f"at most {limit} bytes" in detail["msg"]
+        assert http.post("/api/solve", json={"d": [0.3, 0.2]}).status_code == 200
+
+
 @pytest.mark.parametrize("depth", [2000, 100_000])
 def test_deeply_nested_rest_bodies_are_refused_without_a_server_error(client: TestClient, depth: int) -> None:
     body = '{"d": ' + "[" * depth + "]" * depth + "}"
     response = client.post("/api/solve", content=body, headers={"content-type": "application/json"})
-    assert response.status_code in (400, 422), response.text
+    too_large = len(body) > Settings().max_body_bytes  # 100,000 levels: refused by size before parsing
+    assert response.status_code == 413 if too_large else response.status_code in (400, 422), response.text
     assert response.json()["detail"]
     assert client.post("/api/solve", json={"d": [0.3, 0.2]}).status_code == 200
 
