@@ -39,6 +39,7 @@ sys.path.insert(0, str(ROOT))
 
 from websockets.asyncio.client import ClientConnection, connect  # noqa: E402
 
+from app import views  # noqa: E402
 from app.engine import local_engine  # noqa: E402
 from app.protocol import SetLengths  # noqa: E402
 from app.session import Sent, Session  # noqa: E402
@@ -84,9 +85,9 @@ def work_per_update(steps: int) -> None:
         t1 = time.perf_counter()
         tracker.update(d1, d2)
         t2 = time.perf_counter()
-        constraint_curves(geometry, d1, d2, solution)
+        constraint_curves(geometry, d1, d2, solution, views.CURVE_SPACING)  # as a frame computes them
         t3 = time.perf_counter()
-        polynomial_graph(geometry, d1, d2, solution=solution)
+        polynomial_graph(geometry, d1, d2, samples=views.POLYNOMIAL_SAMPLES, solution=solution)
         t4 = time.perf_counter()
         for name, seconds in zip(stages, (t1 - t0, t2 - t1, t3 - t2, t4 - t3), strict=True):
             stages[name].append(seconds)
@@ -105,11 +106,11 @@ def work_per_update(steps: int) -> None:
         cpu.append(time.thread_time() - c0)
         sizes.append(len(text))
     kinematics = [sum(parts) for parts in zip(*stages.values(), strict=True)]
-    views = [max(w - k, 0.0) for w, k in zip(wall, kinematics, strict=True)]
+    rest = [max(w - k, 0.0) for w, k in zip(wall, kinematics, strict=True)]
     print(f"1. server-side work per d-update ({steps} steps of a drag on paper-default)")
     for name, values in stages.items():
         print(f"   {name:<28} median {median_ms(values):7.2f} ms")
-    print(f"   {'views + JSON (by difference)':<28} median {median_ms(views):7.2f} ms")
+    print(f"   {'views + JSON (by difference)':<28} median {median_ms(rest):7.2f} ms")
     ratio = median_ms(wall) / TARGET_WORK_MS
     print(f"   {'whole frame, wall':<28} median {median_ms(wall):7.2f} ms  "
           f"p95 {percentile_ms(wall, 95):7.2f} ms  target {TARGET_WORK_MS:.0f} ms  ratio {ratio:.2f}")
