@@ -60,14 +60,15 @@ def _naive_round(points: list[tuple[float, float]]) -> tuple[float, float]:
     return (time.perf_counter() - wall) / len(points), (time.process_time() - cpu) / len(points)
 
 
-def _single_round(points: list[tuple[float, float]]) -> tuple[float, float]:
+def _single_round(points: list[tuple[float, float]]) -> tuple[float, float, float]:
     walls, cpus = [], []
     for point in points:
         wall, cpu = time.perf_counter(), time.process_time()
         solve(GEOMETRY, *point)
         cpus.append(time.process_time() - cpu)
         walls.append(time.perf_counter() - wall)
-    return statistics.median(walls), statistics.median(cpus)
+    walls.sort()
+    return statistics.median(walls), statistics.median(cpus), walls[int(0.95 * (len(walls) - 1))]
 
 
 def _batch_round(d1: np.ndarray, d2: np.ndarray) -> tuple[float, float]:
@@ -76,7 +77,7 @@ def _batch_round(d1: np.ndarray, d2: np.ndarray) -> tuple[float, float]:
     return time.perf_counter() - wall, time.process_time() - cpu
 
 
-def bench(rounds: int, naive_points: int, single_calls: int) -> dict[str, list[tuple[float, float]]]:
+def bench(rounds: int, naive_points: int, single_calls: int) -> dict[str, list[tuple[float, ...]]]:
     """Rounds of every measurement in turn, so that all see the machine in the same state."""
     d1, d2 = grid(200)
     rng = np.random.default_rng(0)
@@ -89,7 +90,7 @@ def bench(rounds: int, naive_points: int, single_calls: int) -> dict[str, list[t
     _naive_round(naive[:50])
     _single_round(random_points * 3)
     solve_batch(GEOMETRY, d1[:2000], d2[:2000])
-    out: dict[str, list[tuple[float, float]]] = {"naive": [], "batch": [], "fig2": [], "random": []}
+    out: dict[str, list[tuple[float, ...]]] = {"naive": [], "batch": [], "fig2": [], "random": []}
     for r in range(rounds):
         out["naive"].append(_naive_round(naive[r * naive_points : (r + 1) * naive_points]))
         out["batch"].append(_batch_round(d1, d2))
@@ -172,6 +173,8 @@ def main() -> None:
               f"{naive / ours:6.1f}x")
     print(f"{'throughput, batch 200x200 (wall, points/s)':42s} {1 / median('naive', 0):14,.0f} "
           f"{throughput:14,.0f} {throughput * median('naive', 0):6.1f}x")
+    print(f"{'single solve, p95 per call (wall, us)':42s} fig. 2 point {median('fig2', 2) * 1e6:6.1f}, "
+          f"random points {median('random', 2) * 1e6:6.1f} (median of the rounds' p95)")
     print(f"\n{rounds} rounds, each: naive loop on {naive_points} grid points, one solve_batch of "
           f"{points} points, {single_calls} solves of the fig. 2 point (per-call median), 300 solves of "
           "random points (per-call median); after a warm-up")

@@ -14,8 +14,9 @@ Three implementations of that pipeline:
   a certificate, from the roots of a nearby point), a Newton step on the directly evaluated
   resultant, rational back-substitution and residuals, in blocks of ``CHUNK`` points; polishing
   only where the residual exceeds ``POLISH_TOLERANCE``.
-* ``point_solutions`` / ``point_lists`` (``solver.solve``): one point, eigenvalues then scalar
-  Python arithmetic per root.
+* ``point_polynomial`` / ``rotated_point_lists`` (``solver.solve``): one point, one matrix product
+  for Eq. (3) in all rotations, eigenvalues, then scalar Python arithmetic per root
+  (``point_solutions`` / ``point_lists`` wrap them for arrays).
 """
 
 from __future__ import annotations
@@ -244,6 +245,7 @@ class Tables:
     scalar_abs_forms: tuple[float, ...]  # |forms| flat (18)
     scalar_forms: tuple[tuple[tuple[float, ...], ...], ...]  # forms as nested tuples
     homogeneous: Array  # (6, 3): [(leg, power of t), (den^2, num den, num^2)], the biquadratics
+    point_matrix: Array  # (9, 45): length_powers @ point_matrix = k0..k8, then ``rotated``'s 36
 
 
 @lru_cache(maxsize=64)
@@ -257,12 +259,14 @@ def tables(geometry: Geometry) -> Tables:
     point_quadratics = np.ascontiguousarray(quadratics.reshape(len(ROTATIONS), 3, 6)).astype(complex)
     homogeneous = np.ascontiguousarray(biquadratic.transpose(0, 2, 1).reshape(6, 3))
     point_forms = np.stack((forms, np.abs(forms)))
-    for array in (characteristic, rotated, point_quadratics, homogeneous, point_forms):
+    point_matrix = np.concatenate((characteristic.T, rotated), axis=1)
+    for array in (characteristic, rotated, point_quadratics, homogeneous, point_forms, point_matrix):
         array.flags.writeable = False
     return Tables(characteristic, rotated, forms, point_forms, point_quadratics,
                   tuple(tuple(q.real.T.ravel().tolist()) for q in point_quadratics),
                   tuple(np.abs(forms).ravel().tolist()),
-                  tuple(tuple(tuple(row) for row in leg) for leg in forms.tolist()), homogeneous)
+                  tuple(tuple(tuple(row) for row in leg) for leg in forms.tolist()), homogeneous,
+                  point_matrix)
 
 
 def length_powers(d1sq: Array, d2sq: Array) -> Array:
@@ -356,7 +360,9 @@ class _Chunk:
         resultant = b1 * b1
         resultant += a1 * b2
         factor = (self.c * self.c + self.s * self.s) ** 4
-        c = (rotated.T * factor * np.arange(9.0)[:, None]).astype(complex)  # derivative's coefficients
+        # The derivative's coefficients, C-ordered: a row of a transposed array is a strided view,
+        # and numpy's arithmetic on it is several times slower.
+        c = np.ascontiguousarray(rotated.T * (factor * np.arange(9.0)[:, None]), dtype=complex)
         slope = np.empty_like(w)
         slope[...] = c[8]
         for j in range(7, 0, -1):
@@ -490,10 +496,16 @@ def _candidates(tab: Tables, d1: Array, d2: Array) -> Array:
     return (length_powers(d1 * d1, d2 * d2) @ tab.rotated).reshape(len(d1), 4, 9)
 
 
+def _pick(candidates: Array, rotation: NDArray[np.intp]) -> Array:
+    """``candidates[arange(N), rotation]`` for (N, 4, 9): ``take`` is ~3x faster than fancy indexing."""
+    index = np.arange(0, 4 * len(candidates), 4) + rotation
+    return candidates.reshape(-1, 9).take(index, axis=0)
+
+
 def _cold(candidates: Array) -> tuple[CArray, NDArray[np.int8], NDArray[np.intp]]:
     """(roots in canonical order, pairs, rotation) by eigenvalues, in the best rotation."""
     rotation = best_rotation(candidates)
-    roots, pairs = canonical(companion_roots(candidates[np.arange(len(candidates)), rotation]))
+    roots, pairs = canonical(companion_roots(_pick(candidates, rotation)))
     return roots, pairs, rotation
 
 
@@ -504,9 +516,12 @@ def spread_roots(tab: Tables, d1: Array, d2: Array, skip: NDArray[np.bool_],
     their ``pairs``, ``rotated`` (N, 9) the polynomials in w, ``rotation`` (index into
     ROTATIONS), ``cold`` (solved by eigenvalues), and ``stats``."""
     n = len(d1)
-    roots = np.full((n, 8), np.nan, dtype=complex)
+    # Every row not skipped is written by some level: only the skipped ones need filling.
+    roots = np.empty((n, 8), dtype=complex)
+    roots[skip] = np.nan
     pairs = np.full(n, 4, dtype=np.int8)  # (skipped rows: not to widen their chunk)
-    rotated = np.ones((n, 9))
+    rotated = np.empty((n, 9))
+    rotated[skip] = 1.0
     rotation = np.zeros(n, dtype=np.int8)
     solved_cold = np.zeros(n, dtype=bool)
     stats = {"cold": 0, "warm": 0, "certified": 0}
@@ -517,7 +532,7 @@ def spread_roots(tab: Tables, d1: Array, d2: Array, skip: NDArray[np.bool_],
             candidates = _candidates(tab, d1[block], d2[block])
             roots[block], pairs[block], rot = _cold(candidates)
             rotation[block], solved_cold[block] = rot, True
-            rotated[block] = candidates[np.arange(len(block)), rot]
+            rotated[block] = _pick(candidates, rot)
         stats["cold"] += len(rows)
 
     for seeds, parents in levels:
@@ -536,10 +551,10 @@ def spread_roots(tab: Tables, d1: Array, d2: Array, skip: NDArray[np.bool_],
                 continue
             parent_rows = parents[start : start + ROOT_CHUNK][keep]
             rot = rotation[parent_rows].astype(np.intp)
-            chosen = _candidates(tab, d1[rows], d2[rows])[np.arange(len(rows)), rot]
+            chosen = _pick(_candidates(tab, d1[rows], d2[rows]), rot)
             with np.errstate(all="ignore"):
                 monic = chosen[:, ::-1] / chosen[:, -1:]
-            found, ok = newton_roots(monic, roots[parent_rows], pairs=pairs[parent_rows])
+            found, ok = newton_roots(monic, roots.take(parent_rows, axis=0), pairs=pairs[parent_rows])
             ok &= np.isfinite(monic).all(axis=1)
             roots[rows], pairs[rows], rotation[rows], rotated[rows] = found, pairs[parent_rows], rot, chosen
             stats["warm"] += len(rows)
@@ -576,8 +591,7 @@ def batch_solutions(geometry: Geometry, d1: Array, d2: Array, self_motion_tolera
     for start in range(0, n, CHUNK):
         rows = slice(start, start + CHUNK)
         d1sq, d2sq = d1[rows] ** 2, d2[rows] ** 2
-        k = length_powers(d1sq, d2sq) @ tab.characteristic.T
-        coefficients[rows] = k
+        k = np.matmul(length_powers(d1sq, d2sq), tab.characteristic.T, out=coefficients[rows])
         size = (biquadratic_size[0] + 4 * d1sq) * (biquadratic_size[1] + 4 * d2sq)
         self_motion[rows] = np.abs(k).max(axis=1) <= self_motion_tolerance * size**2
     # The spread works on the points sorted along the Z curve (positions), results go back by order.
@@ -596,9 +610,11 @@ def batch_solutions(geometry: Geometry, d1: Array, d2: Array, self_motion_tolera
         width = 8 - int(structure.min())  # the representatives of each row (see ``canonical``)
         chunk = _Chunk(tab, rotation[positions].astype(np.intp), s1[positions] ** 2, s2[positions] ** 2)
         cold = np.flatnonzero(solved_cold[positions])
+        # (``take`` gathers rows several times faster than fancy indexing.)
+        chunk_roots = roots.take(positions, axis=0)
         if cold.size:  # certified rows have distinct roots; the others may have a double one
-            suspect[rows[cold]] = _close_roots(roots[positions][cold].T)
-        chunk.solve(np.ascontiguousarray(roots[positions, :width].T), rotated[positions])
+            suspect[rows[cold]] = _close_roots(chunk_roots[cold].T)
+        chunk.solve(np.ascontiguousarray(chunk_roots[:, :width].T), rotated.take(positions, axis=0))
         res = chunk.residual()
         a, b = chunk.angles()
         alpha[rows] = expand(a, structure).T
@@ -650,10 +666,29 @@ _LENGTH_ROWS = np.array([1.0, 0.0, 1.0])  # the length term d^2 (1 + w^2)(1 + t^
 
 def point_coefficients(geometry: Geometry, d1: float, d2: float) -> tuple[Array, Array]:
     """(k0..k8 of Eq. (3), the four rotations' coefficients (4, 9)) at one point."""
-    tab = tables(geometry)
-    a, b = d1 * d1, d2 * d2
-    powers = np.array([1.0, b, b * b, a, a * b, a * b * b, a * a, a * a * b, a * a * b * b])
-    return tab.characteristic @ powers, (powers @ tab.rotated).reshape(4, 9)
+    values = _point_values(tables(geometry), d1 * d1, d2 * d2)
+    return values[:9], values[9:].reshape(4, 9)
+
+
+def _point_values(tab: Tables, a: float, b: float) -> Array:
+    """k0..k8 then the four rotations' coefficients (36), from d1^2 = a, d2^2 = b: one product."""
+    ab = a * b
+    return np.array([1.0, b, b * b, a, ab, ab * b, a * a, a * ab, ab * ab]) @ tab.point_matrix
+
+
+def point_polynomial(geometry: Geometry, d1: float, d2: float) -> tuple[list[float], int, list[float]]:
+    """(k0..k8, the best rotation of ``polynomial.best_rotation``, its coefficients in w), as
+    Python floats: the single-point path works on scalars (a numpy call on 9 values costs as much
+    as ~25 scalar operations)."""
+    values = _point_values(tables(geometry), d1 * d1, d2 * d2).tolist()
+    best, rotation = -1.0, 0
+    for r in range(4):
+        row = values[9 + 9 * r : 18 + 9 * r]
+        largest = max(max(row), -min(row))
+        lead = abs(row[8]) / largest if largest > 0 else 0.0
+        if lead > best:  # the first of equal ones, as numpy.argmax
+            best, rotation = lead, r
+    return values[:9], rotation, values[9 + 9 * rotation : 18 + 9 * rotation]
 
 
 def point_solutions(geometry: Geometry, d1: float, d2: float, candidates: Array,
@@ -668,29 +703,38 @@ def point_solutions(geometry: Geometry, d1: float, d2: float, candidates: Array,
 
 def point_lists(geometry: Geometry, d1: float, d2: float, candidates: Array, polish_above: float
                 ) -> tuple[list[complex], list[complex], list[float], list[float]]:
-    """``point_solutions`` as lists (alpha, beta, residual, route).
+    """``point_solutions`` as lists (alpha, beta, residual, route)."""
+    rotation = int(best_rotation(candidates))
+    return rotated_point_lists(geometry, d1, d2, rotation, candidates[rotation].tolist(), polish_above)
 
-    After the eigenvalues, the work is done on Python scalars root by root (on 8-vectors a numpy
-    call costs as much as ~25 scalar operations), once per complex-conjugate pair, and in real
-    arithmetic for the real roots.
+
+def rotated_point_lists(geometry: Geometry, d1: float, d2: float, rotation: int, chosen: list[float],
+                        polish_above: float) -> tuple[list[complex], list[complex], list[float], list[float]]:
+    """``point_lists`` from Eq. (3) in w for ``ROTATIONS[rotation]`` (``point_polynomial``).
+
+    After the eigenvalues, the work is done on Python scalars root by root, once per
+    complex-conjugate pair, and in real arithmetic for the real roots.
     """
     tab = tables(geometry)
-    size = np.abs(candidates)
-    rotation = int(np.argmax(size[:, 8] / size.max(axis=1)))
-    chosen = candidates[rotation]
-    coefficients = chosen.tolist()
     companion = _COMPANION.copy()
-    np.divide(chosen[7::-1], -chosen[8], out=companion[0])
-    finite = coefficients[8] != 0 and all(map(math.isfinite, coefficients))
+    lead = chosen[8]
+    finite = lead != 0 and all(map(math.isfinite, chosen))
+    if finite:
+        companion[0] = [-c / lead for c in chosen[7::-1]]
+    else:
+        with np.errstate(all="ignore"):
+            np.divide(np.array(chosen[7::-1]), -lead, out=companion[0])
     w = companion_eigenvalues(companion, finite=finite)
+    a, b = d1 * d1, d2 * d2
     try:
-        lists = _scalar_chain(tab, rotation, coefficients, w.tolist(), d1 * d1, d2 * d2)
+        lists = _scalar_chain(tab, rotation, chosen, w.tolist(), a, b)
     except (ZeroDivisionError, OverflowError, ValueError):  # a root at +-i or at infinity
-        arrays = _vector_chain(geometry, tab, rotation, chosen, w, d1, d2, polish_above)
+        arrays = _vector_chain(geometry, tab, rotation, np.array(chosen), w, d1, d2, polish_above)
         return tuple(arrays[key].tolist() for key in ("alpha", "beta", "residual", "route"))  # type: ignore[return-value]
-    if max(lists[2]) > polish_above or not all(map(math.isfinite, lists[2])):
+    residual = lists[2]
+    if max(residual) > polish_above or not all(map(math.isfinite, residual)):
         alpha, beta = np.array(lists[0], dtype=complex), np.array(lists[1], dtype=complex)
-        residual = np.array(lists[2])
+        residual = np.array(residual)
         # Where the back-substitution degenerated (a tiny Bezout row, or a beta that misses the
         # equations by far), beta is noise: polishing would drag alpha off its root of Eq. (3)
         # too. Those are left, unpolished, for the solver's alternative routes.

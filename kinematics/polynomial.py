@@ -72,7 +72,8 @@ def rotate(coefficients: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDAr
 def companion_eigenvalues(companion: NDArray[np.float64], finite: bool = False) -> NDArray[np.complex128]:
     """Eigenvalues of a stack of real matrices (..., n, n), as complex (``finite``: known finite)."""
     if _EIGVALS is not None and (finite or np.isfinite(companion).all()):
-        return _EIGVALS(companion, signature="d->D")
+        # float64 input selects the d->D loop; spelling out the signature costs ~0.6 us a call.
+        return _EIGVALS(companion)
     return np.linalg.eigvals(companion).astype(complex)
 
 
@@ -229,53 +230,27 @@ def newton_roots(monic: NDArray[np.float64], start: NDArray[np.complex128], max_
     if pairs is None:
         pairs = np.zeros(count, dtype=np.int8)
     width = DEGREE - int(pairs.min()) if count else DEGREE
-    reps = np.zeros((width, count), dtype=complex)
-    radius = np.full(count, np.inf)
     if not count:
-        return reps.T, radius < 0
+        return np.zeros((count, width), dtype=complex), np.zeros(count, dtype=bool)
     # Roots along axis 0 and polynomials along axis 1: per-polynomial coefficients then broadcast
     # along the outer axis, which numpy does much faster than along a short inner one.
     z = np.array(start[:, :width], dtype=complex).T.copy()
-    a = monic.T.astype(complex)
-    active = np.arange(count)
-    value, slope = np.empty_like(z), np.empty_like(z)
-    previous = None
+    a = np.ascontiguousarray(monic.T)  # (rows of a strided view add ~3x slower)
+    # The first rows are real in every column (canonical order): Newton's iteration from a real
+    # start stays real, so they are iterated in real arithmetic (the same up to rounding, about
+    # twice as cheap per element).
+    real_rows = DEGREE - 2 * int(pairs.max())
     with np.errstate(all="ignore"):
-        for iteration in range(max_iterations):
-            np.add(z, a[1], out=value)
-            slope.fill(1.0)
-            for k in range(2, DEGREE + 1):
-                slope *= z
-                slope += value
-                value *= z
-                value += a[k]
-            step = np.divide(value, slope, out=value)
-            z -= step
-            if iteration < _UNCHECKED:
-                continue
-            size = np.abs(step)
-            if previous is None or iteration not in _TESTED:
-                previous = size
-                continue
-            scale = np.abs(z)
-            scale += 1.0
-            ratio = size / previous
-            accepted = size <= _STEP_FLOOR * scale
-            accepted |= (ratio <= 0.1) & (size * ratio * ratio <= _PREDICTED * scale)
-            converged = reduce_rows(np.logical_and, accepted)
-            if not converged.any():
-                previous = size
-                continue
-            done = np.flatnonzero(converged)
-            reps[:, active[done]] = z[:, done]
-            radius[active[done]] = reduce_rows(np.maximum, size[:, done])
-            keep = np.flatnonzero(~converged)
-            if not keep.size:
-                break
-            active, z, a, previous = active[keep], z[:, keep], a[:, keep], size[:, keep]
-            value, slope = np.empty_like(z), np.empty_like(z)
-        unconverged = np.isinf(radius[active])  # their last iterates, for a rescue
-        reps[:, active[unconverged]] = z[:, unconverged]
+        if real_rows > 0 and not z[:real_rows].imag.any():
+            reps, radius = _newton_iterate(a, z[:real_rows].real.copy(), max_iterations)
+            if real_rows < width:
+                reps_complex, radius_complex = _newton_iterate(a.astype(complex), z[real_rows:],
+                                                               max_iterations)
+                reps = np.concatenate((reps, reps_complex))
+                np.maximum(radius, radius_complex, out=radius)
+            reps = reps.astype(complex, copy=False)
+        else:
+            reps, radius = _newton_iterate(a.astype(complex), z, max_iterations)
         # Disjoint disks of radius 8 |s| around the iterates before the last step: the eight
         # pairwise gaps exceed 18 times the largest step.
         found = expand(reps, pairs)
@@ -285,4 +260,53 @@ def newton_roots(monic: NDArray[np.float64], start: NDArray[np.complex128], max_
             np.minimum(gap, reduce_rows(np.minimum, np.abs(found - ring[shift : shift + DEGREE])), out=gap)
         ok = np.isfinite(radius) & (gap > 18.0 * radius)
     return found.T, ok
+
+
+def _newton_iterate(a: NDArray[np.generic], z: NDArray[np.generic], max_iterations: int
+                    ) -> tuple[NDArray[np.generic], NDArray[np.float64]]:
+    """Newton's iteration on the columns of ``z`` (roots, polynomials) for the monic polynomials
+    ``a`` (9, polynomials), in ``z``'s dtype: (the limits or last iterates, radius), ``radius``
+    the largest last step of each converged column (inf where it did not converge)."""
+    count = z.shape[1]
+    reps = np.empty_like(z)
+    radius = np.full(count, np.inf)
+    active = np.arange(count)
+    value, slope = np.empty_like(z), np.empty_like(z)
+    previous = None
+    for iteration in range(max_iterations):
+        np.add(z, a[1], out=value)
+        slope.fill(1.0)
+        for k in range(2, DEGREE + 1):
+            slope *= z
+            slope += value
+            value *= z
+            value += a[k]
+        step = np.divide(value, slope, out=value)
+        z -= step
+        if iteration < _UNCHECKED:
+            continue
+        size = np.abs(step)
+        if previous is None or iteration not in _TESTED:
+            previous = size
+            continue
+        scale = np.abs(z)
+        scale += 1.0
+        ratio = size / previous
+        accepted = size <= _STEP_FLOOR * scale
+        accepted |= (ratio <= 0.1) & (size * ratio * ratio <= _PREDICTED * scale)
+        converged = reduce_rows(np.logical_and, accepted)
+        if not converged.any():
+            previous = size
+            continue
+        done = np.flatnonzero(converged)
+        reps[:, active[done]] = z[:, done]
+        radius[active[done]] = reduce_rows(np.maximum, size[:, done])
+        keep = np.flatnonzero(~converged)
+        if not keep.size:
+            return reps, radius
+        active, previous = active[keep], size.take(keep, axis=1)
+        z, a = z.take(keep, axis=1), a.take(keep, axis=1)
+        value, slope = np.empty_like(z), np.empty_like(z)
+    reps[:, active] = z  # the last iterates of the unconverged columns, for a rescue
+    return reps, radius
 

@@ -1,8 +1,8 @@
 """The public forward solver: ``solve`` for one point, ``solve_batch`` for many.
 
-``solve`` classifies what ``forward.point_lists`` finds (the pipeline of ``forward.raw_solutions``,
-solutions polished only where their residual exceeds ``POLISH_ABOVE``); when all eight are
-simple and well conditioned, as at most points, it returns early (``_simple``):
+``solve`` classifies what ``forward.rotated_point_lists`` finds (the pipeline of
+``forward.raw_solutions``, solutions polished only where their residual exceeds ``POLISH_ABOVE``);
+when all eight are simple and well conditioned, as at most points, it returns early (``_simple``):
 
 * **Repair.** Where the back-substitution for t_beta is ill-conditioned (the two quadratics in
   t_beta are nearly proportional, so the Bezout kernel is noise), each root of either quadratic
@@ -305,9 +305,11 @@ def solve(geometry: Geometry, d1: float, d2: float) -> ForwardSolution:
     4
     """
     d1, d2 = check_lengths(d1, d2)
-    coefficients, candidates = forward.point_coefficients(geometry, d1, d2)
-    k = coefficients.tolist()
-    if max(map(abs, k)) <= SELF_MOTION_TOLERANCE * _resultant_scale(geometry, d1, d2):
+    k, rotation, chosen = forward.point_polynomial(geometry, d1, d2)
+    coefficients = np.array(k)
+    largest = max(max(k), -min(k))
+    if _may_vanish(geometry, d1, d2, largest) and largest <= (
+            SELF_MOTION_TOLERANCE * _resultant_scale(geometry, d1, d2)):
         motion, alpha, beta, residual = solve_self_motion(geometry, d1, d2)
         real = (np.abs(alpha.imag) <= forward.REAL_TOLERANCE) & (
             np.abs(beta.imag) <= forward.REAL_TOLERANCE)
@@ -316,10 +318,12 @@ def solve(geometry: Geometry, d1: float, d2: float) -> ForwardSolution:
                                real[order], np.ones(len(alpha), dtype=int), residual[order],
                                coefficients, motion, tuple((i,) for i in range(len(alpha))),
                                np.zeros(len(alpha), dtype=bool))
-    alpha, beta, residual, route = forward.point_lists(geometry, d1, d2, candidates, POLISH_ABOVE)
-    if min(route) >= ROUTE_TOLERANCE and max(residual) <= RESIDUAL_TOLERANCE and not _close_pair(
-            alpha, beta):
-        return _simple(geometry, d1, d2, alpha, beta, residual, coefficients, k)
+    alpha, beta, residual, route = forward.rotated_point_lists(geometry, d1, d2, rotation, chosen,
+                                                               POLISH_ABOVE)
+    if min(route) >= ROUTE_TOLERANCE and max(residual) <= RESIDUAL_TOLERANCE:
+        rows = _sorted_rows(alpha, beta)
+        if not _close_pair(rows, alpha, beta):
+            return _simple(geometry, d1, d2, alpha, beta, residual, rows, coefficients, k)
     alpha, beta = np.array(alpha, dtype=complex), np.array(beta, dtype=complex)
     residual, route = np.array(residual), np.array(route)
     if ((route < ROUTE_TOLERANCE) | (residual > RESIDUAL_TOLERANCE)).any():
@@ -360,48 +364,68 @@ def solve(geometry: Geometry, d1: float, d2: float) -> ForwardSolution:
                            at_infinity[order])
 
 
-def _close_pair(alpha: list[complex], beta: list[complex]) -> bool:
+def _sorted_rows(alpha: list[complex], beta: list[complex]) -> list[tuple[float, float, float, int, bool]]:
+    """(Re alpha, Im alpha, Re beta, index, is real) per solution, sorted: the order of both
+    ``_close_pair`` (by Re alpha) and ``_simple`` (Im alpha is 0 for the real ones, as in _order)."""
+    tolerance = forward.REAL_TOLERANCE
+    rows = []
+    for i, a in enumerate(alpha):
+        b = beta[i]
+        if abs(a.imag) <= tolerance and abs(b.imag) <= tolerance:
+            rows.append((a.real, 0.0, b.real, i, True))
+        else:
+            rows.append((a.real, a.imag, b.real, i, False))
+    rows.sort()
+    return rows
+
+
+def _close_pair(rows: list[tuple[float, float, float, int, bool]], alpha: list[complex],
+                beta: list[complex]) -> bool:
     """Whether two solutions are linked as in ``multiplicity_groups`` (no multiple solution
-    otherwise). Candidates are found by sorting on Re(alpha): a linked pair is close in it."""
+    otherwise). Candidates come from ``rows``, sorted on Re(alpha): a linked pair is close in it."""
     size = 1 + math.hypot(max(map(abs, alpha)), max(map(abs, beta)))
     bound = SPREAD * EPS ** (1 / MAX_MULTIPLICITY) * size
     beta_bound = BETA_SPREAD * size
-    points = sorted((a.real, a.imag, b.real, b.imag) for a, b in zip(alpha, beta, strict=True))
-    count = len(points)
-    for i in range(count):
-        ar, ai, br, bi = points[i]
-        for j in range(i + 1, i + count):
-            cr, ci, dr, di = points[j % count]
-            gap = cr - ar if j < count else cr - ar + _TWO_PI
+    count = len(rows)
+    for position in range(count):
+        i = rows[position][3]
+        a, b = alpha[i], beta[i]
+        for step in range(1, count):
+            j = rows[(position + step) % count][3]
+            c = alpha[j]
+            gap = c.real - a.real if position + step < count else c.real - a.real + _TWO_PI
             if gap > bound:
                 break
-            rb = abs(br - dr) % _TWO_PI
-            if abs(ai - ci) <= bound and abs(bi - di) <= beta_bound and min(rb, _TWO_PI - rb) <= beta_bound:
-                return True
+            if abs(a.imag - c.imag) <= bound:
+                d = beta[j]
+                rb = abs(b.real - d.real) % _TWO_PI
+                if abs(b.imag - d.imag) <= beta_bound and min(rb, _TWO_PI - rb) <= beta_bound:
+                    return True
     return False
 
 
+_ONES = np.ones(8, dtype=int)
+_NONE_AT_INFINITY = np.zeros(8, dtype=bool)
+_REAL_FIRST = [np.array([True] * real + [False] * (8 - real)) for real in range(9)]
+
+
 def _simple(geometry: Geometry, d1: float, d2: float, alpha: list[complex], beta: list[complex],
-            residual: list[float], coefficients: NDArray[np.float64], k: list[float]) -> ForwardSolution:
-    """``solve``'s result when the eight solutions are simple and need no repair."""
-    tolerance = forward.REAL_TOLERANCE
-    rows = []
-    for a, b, r in zip(alpha, beta, residual, strict=True):
-        real = abs(a.imag) <= tolerance and abs(b.imag) <= tolerance
-        if real:
-            a, b = complex(a.real), complex(b.real)
-        rows.append((not real, a.real, a.imag, b.real, a, b, r))
-    # As _order: real solutions first, then by real part of alpha, imaginary part of alpha, beta.
-    rows.sort(key=_SORT_KEY)
-    alpha_sorted = np.array([row[4] for row in rows], dtype=complex)
-    return ForwardSolution(geometry, d1, d2, "regular", alpha_sorted,
-                           np.array([row[5] for row in rows], dtype=complex),
-                           np.array([not row[0] for row in rows]), np.ones(8, dtype=int),
-                           np.array([row[6] for row in rows]), coefficients, None, _SINGLETONS,
-                           _at_infinity(k, alpha_sorted))
-
-
-_SORT_KEY = itemgetter(0, 1, 2, 3)
+            residual: list[float], rows: list[tuple[float, float, float, int, bool]],
+            coefficients: NDArray[np.float64], k: list[float]) -> ForwardSolution:
+    """``solve``'s result when the eight solutions are simple and need no repair: as _order,
+    real solutions first, each group by real part of alpha, imaginary part of alpha, beta."""
+    real = [row[3] for row in rows if row[4]]
+    order = real + [row[3] for row in rows if not row[4]]
+    count = len(real)
+    angles = np.array(([complex(alpha[i].real) for i in real] + [alpha[i] for i in order[count:]],
+                       [complex(beta[i].real) for i in real] + [beta[i] for i in order[count:]]),
+                      dtype=complex)
+    at_infinity = (np.abs(angles[0].imag) > 8.0 if _has_infinite_factor(k)
+                   else _NONE_AT_INFINITY.copy())
+    return ForwardSolution(geometry, d1, d2, "regular", angles[0], angles[1],
+                           _REAL_FIRST[count].copy(), _ONES.copy(),
+                           np.array([residual[i] for i in order]), coefficients, None, _SINGLETONS,
+                           at_infinity)
 
 
 def _resultant_scale(geometry: Geometry, d1: float, d2: float) -> float:
@@ -414,6 +438,23 @@ def _biquadratic_sizes(geometry: Geometry, d1sq: ArrayLike, d2sq: ArrayLike) -> 
     fixed, shifted = _size_terms(geometry)
     return tuple(fixed[i] + sum(abs(v - dsq) for v in shifted[i])  # type: ignore[return-value]
                  for i, dsq in enumerate((d1sq, d2sq)))
+
+
+def _may_vanish(geometry: Geometry, d1: float, d2: float, largest: float) -> bool:
+    """A cheap necessary condition for self-motion: ``largest`` = max |k_j| within
+    ``SELF_MOTION_TOLERANCE`` of an upper bound of ``_resultant_scale`` (|v - d^2| <= |v| + d^2)."""
+    fixed, count = _size_bounds(geometry)
+    # (1 + 1e-12): the bound's terms are summed in another order than the scale's.
+    bound = (fixed[0] + count[0] * d1 * d1) * (fixed[1] + count[1] * d2 * d2) * (1 + 1e-12)
+    return largest <= SELF_MOTION_TOLERANCE * bound * bound
+
+
+@lru_cache(maxsize=64)
+def _size_bounds(geometry: Geometry) -> tuple[tuple[float, float], tuple[int, int]]:
+    """Per leg: sum |B_mn| (at d = 0) and the number of entries the length lowers."""
+    fixed, shifted = _size_terms(geometry)
+    return ((fixed[0] + sum(map(abs, shifted[0])), fixed[1] + sum(map(abs, shifted[1]))),
+            (len(shifted[0]), len(shifted[1])))
 
 
 @lru_cache(maxsize=64)
@@ -436,10 +477,13 @@ def _at_infinity(coefficients: NDArray[np.float64] | list[float], alpha: NDArray
     imaginary part float64 finds for them, and flagged.
     """
     k = coefficients if isinstance(coefficients, list) else coefficients.tolist()
-    # P(i) = (k0 - k2 + k4 - k6 + k8) + i (k1 - k3 + k5 - k7)
+    return np.abs(alpha.imag) > 8.0 if _has_infinite_factor(k) else np.zeros(len(alpha), dtype=bool)
+
+
+def _has_infinite_factor(k: list[float]) -> bool:
+    """Whether Eq. (3) has the factor 1 + t^2: P(i) = (k0 - k2 + k4 - k6 + k8) + i (k1 - k3 + k5 - k7)."""
     value = complex(k[0] - k[2] + k[4] - k[6] + k[8], k[1] - k[3] + k[5] - k[7])
-    has_factor = abs(value) <= 1e-10 * sum(abs(c) for c in k)
-    return np.abs(alpha.imag) > 8.0 if has_factor else np.zeros(len(alpha), dtype=bool)
+    return abs(value) <= 1e-10 * sum(map(abs, k))
 
 
 _LENGTH_TERM = np.array([[1.0, 0.0, 1.0], [0.0, 0.0, 0.0], [1.0, 0.0, 1.0]])

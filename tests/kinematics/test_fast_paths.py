@@ -222,3 +222,66 @@ def test_canonical_order_and_expansion_round_trip():
         assert (found == pairs).all()
         np.testing.assert_array_equal(polynomial.expand(ordered[:, : 8 - pairs].T, found).T, ordered)
         np.testing.assert_allclose(np.sort_complex(ordered), np.sort_complex(roots))
+
+
+def test_point_polynomial_matches_point_coefficients_and_best_rotation():
+    rng = np.random.default_rng(11)
+    for geometry in (DEFAULT, preset("paper-aligned-0")):
+        for d1, d2 in zip(rng.uniform(0.2, 0.4, 20), rng.uniform(0.15, 0.35, 20), strict=True):
+            k, rotation, chosen = forward.point_polynomial(geometry, d1, d2)
+            coefficients, candidates = forward.point_coefficients(geometry, d1, d2)
+            np.testing.assert_allclose(k, model.characteristic_coefficients(geometry, d1, d2),
+                                       rtol=0, atol=1e-11 * np.abs(k).max())  # (summation order)
+            np.testing.assert_array_equal(k, coefficients)
+            assert rotation == int(polynomial.best_rotation(candidates))
+            np.testing.assert_array_equal(chosen, candidates[rotation])
+
+
+def test_newton_in_real_arithmetic_for_real_roots_agrees_with_complex_iteration():
+    # Real roots are iterated in float64, the complex representatives in complex128: the limits,
+    # and the certificate, are those of the all-complex iteration.
+    rng = np.random.default_rng(12)
+    for real in (2, 4, 6):
+        pairs = (8 - real) // 2
+        upper = rng.normal(size=(30, pairs)) + 1j * rng.uniform(0.2, 1, size=(30, pairs))
+        roots = np.concatenate([rng.normal(size=(30, real)) * 2 + 0j, upper, np.conj(upper)], axis=1)
+        monic = np.array([np.poly(row).real for row in roots])
+        start, found_pairs = polynomial.canonical(roots)
+        start = start.copy()
+        start[:, :real] += 1e-4  # still exactly real
+        start[:, real:] += 1e-4 * (1 + 1j)
+        start[:, 8 - pairs:] = np.conj(start[:, real : 8 - pairs])
+        split, ok_split = polynomial.newton_roots(monic, start, pairs=found_pairs)
+        full, ok_full = polynomial.newton_roots(monic, start)
+        assert ok_split.all() and ok_full.all()
+        assert (split[:, :real].imag == 0).all()
+        np.testing.assert_allclose(np.sort_complex(split), np.sort_complex(full), atol=1e-10)
+        np.testing.assert_allclose(np.sort_complex(split), np.sort_complex(roots), atol=1e-8)
+
+
+def test_self_motion_prefilter_never_hides_self_motion():
+    # solve skips the exact self-motion test when max |k_j| exceeds the tolerance times an upper
+    # bound of the resultant's scale: the bound must hold everywhere.
+    from kinematics import solver
+
+    rng = np.random.default_rng(13)
+    for geometry in (DEFAULT, preset("paper-aligned-0"), preset("paper-aligned-0.01")):
+        fixed, count = solver._size_bounds(geometry)
+        for d1, d2 in zip(rng.uniform(0.01, 2, 50), rng.uniform(0.01, 2, 50), strict=True):
+            bound = ((fixed[0] + count[0] * d1 * d1) * (fixed[1] + count[1] * d2 * d2)) ** 2
+            assert bound >= solver._resultant_scale(geometry, d1, d2)
+    aligned = preset("paper-aligned-0")
+    isolated = [float(d) for d in leg_lengths(aligned, 0.3, -np.pi / 2)]
+    k = model.characteristic_coefficients(aligned, *isolated)
+    assert solver._may_vanish(aligned, *isolated, float(np.abs(k).max()))
+    assert solve(aligned, *isolated).status == "self-motion"
+
+
+def test_simple_results_are_in_the_documented_order():
+    from kinematics import solver
+
+    rng = np.random.default_rng(14)
+    for d1, d2 in zip(rng.uniform(0.2, 0.4, 40), rng.uniform(0.15, 0.35, 40), strict=True):
+        result = solve(DEFAULT, d1, d2)
+        np.testing.assert_array_equal(solver._order(result.alpha, result.beta, result.real), np.arange(8))
+        assert result.real.dtype == bool and result.multiplicity.dtype == np.ones(1, dtype=int).dtype
