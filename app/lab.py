@@ -20,6 +20,11 @@ from app.viser_bridge import ViserBridge
 log = logging.getLogger(__name__)
 T = TypeVar("T")
 
+#: While a student drags, the 3D view is redrawn at most this often (seconds between scene
+#: updates): each update makes viser's page render frames for a quarter of a second, and without a
+#: GPU those frames are read back on the page's main thread, the one the plots draw on.
+SCENE_INTERVAL = 0.125
+
 
 class Lab:
     """What one app instance runs: the session registry, the compute threads and workers, and the
@@ -45,6 +50,7 @@ class Lab:
         # The 3D view's URLs carry the session's view id, never its id (see SessionRegistry).
         self.bridge = ViserBridge(session_ok=self.registry.has_view) if settings.viser else None
         self.executor = self._new_executor()
+        self.scenes = ScenePacer(self, SCENE_INTERVAL)
         self._expiry: asyncio.Task[None] | None = None
 
     def _new_executor(self) -> ThreadPoolExecutor:
@@ -69,6 +75,7 @@ class Lab:
         self._expiry = loop.create_task(self._expire_forever())
 
     async def stop(self) -> None:
+        await self.scenes.stop()
         if self._expiry is not None:
             self._expiry.cancel()
             with contextlib.suppress(asyncio.CancelledError):
@@ -127,6 +134,57 @@ class Lab:
             gone = self.registry.expire()
             if gone:
                 log.info("expired %d idle sessions", len(gone))
+
+
+class ScenePacer:
+    """How often each session's 3D views are redrawn: with the frame for an isolated change, at
+    most once per ``interval`` while changes stream in, and always ending with the latest state.
+
+    An isolated change (:meth:`claim` is True) is drawn just before its frame is sent, so the 3D
+    pose and the plots reach the page together. Further changes within ``interval`` go out without
+    a scene update; when the interval is over, the session's newest good state is drawn (never
+    one superseded meanwhile), and so on until the changes stop.
+    """
+
+    def __init__(self, lab: Lab, interval: float) -> None:
+        self.lab = lab
+        self.interval = interval
+        self._again: dict[str, bool] = {}  # session id -> a change waits for the end of the interval
+        self._tasks: set[asyncio.Task[None]] = set()
+
+    def claim(self, session: Session) -> bool:
+        """A change is about to be computed (call on the event loop): True if the caller draws it
+        with its frame (:meth:`Lab.show`); False if the pacer draws it at the end of the interval."""
+        bridge = self.lab.bridge
+        if bridge is None or not bridge.scenes_for(session.view_id):
+            return False  # no 3D view open: nothing to draw (one that opens is drawn on connect)
+        if session.id in self._again:
+            self._again[session.id] = True
+            return False
+        self._again[session.id] = False
+        task = asyncio.get_running_loop().create_task(self._pace(session))
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
+        return True
+
+    async def _pace(self, session: Session) -> None:
+        try:
+            while True:
+                await asyncio.sleep(self.interval)
+                if not self._again[session.id]:
+                    return
+                self._again[session.id] = False
+                try:
+                    await self.lab.run(self.lab.show, session)
+                except Exception:  # the 3D view is a view: a failure there must not stop the pacing
+                    log.exception("3D view update failed for session %s", session.id[:8])
+        finally:
+            del self._again[session.id]
+
+    async def stop(self) -> None:
+        for task in list(self._tasks):
+            task.cancel()
+        await asyncio.gather(*self._tasks, return_exceptions=True)
 
 
 def _retrieve(future: asyncio.Future[Any]) -> None:

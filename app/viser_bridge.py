@@ -71,6 +71,19 @@ CONTENT_SECURITY_POLICY = "; ".join((
     "form-action 'none'",
     "frame-ancestors 'self'",
 ))
+# viser's client has no switch for multisample antialiasing, which costs about half of every frame
+# on a software renderer (SwiftShader, llvmpipe: no GPU, e.g. classroom VMs). The page asks for it
+# off with ``?antialias=off`` (static/js/panels/viewer.js decides when); this script, run before
+# viser's own, honours it. Every 3D frame there is also read back on the page's main thread, so
+# it delays the plots.
+ANTIALIAS_SHIM = b"""<script>(() => {
+  if (new URLSearchParams(location.search).get("antialias") !== "off") return;
+  const getContext = HTMLCanvasElement.prototype.getContext;
+  HTMLCanvasElement.prototype.getContext = function (type, attributes) {
+    if (type === "webgl2" || type === "webgl") attributes = { ...(attributes || {}), antialias: false };
+    return getContext.call(this, type, attributes);
+  };
+})();</script>"""
 # Close codes a websocket endpoint may send (1004-1006 and 1015 are reserved).
 _SENDABLE_CLOSE = {*range(1000, 1004), *range(1007, 1015), *range(3000, 5000)}
 
@@ -111,7 +124,7 @@ class ViserBridge:
         self._clients: dict[int, _Client] = {}  # viser client id -> session, in connect order
         self._callbacks: list[ConnectCallback] = []
         self._tasks: set[asyncio.Future[object]] = set()
-        self._html = CLIENT_HTML.read_bytes()
+        self._html = client_page(CLIENT_HTML.read_bytes())
         self._etag = '"' + hashlib.sha256(self._html).hexdigest()[:32] + '"'
         self.router = self._make_router()
 
@@ -129,6 +142,9 @@ class ViserBridge:
         # Hiding the button is cosmetic: any client could still send the request that opens a
         # public tunnel to share.viser.studio. Without a handler the request is ignored.
         server._websock_server.unregister_handler(viser_messages.ShareUrlRequest)
+        # The mechanism floats (no ground): shadows add little, and viser's default light renders
+        # three shadow cascades every frame.
+        server.scene.configure_default_lights(enabled=True, cast_shadow=False)
         server.gui.main_panel.minimize()  # nothing for students in it; they can still expand it
         server.initial_camera.position = (0.42, -0.52, 0.34)  # laboratory size: r ~ 0.3 m
         server.initial_camera.look_at = (0.0, 0.0, 0.14)
@@ -358,6 +374,15 @@ class ViserBridge:
         elif websocket.application_state == WebSocketState.CONNECTED:  # viser closed first
             with contextlib.suppress(WebSocketDisconnect, WebSocketDisconnected):  # it left too
                 await websocket.close(_sendable(upstream.close_code), upstream.close_reason or "")
+
+
+def client_page(html: bytes) -> bytes:
+    """viser's client page with :data:`ANTIALIAS_SHIM` first in its head."""
+    head = html.find(b"<head>")
+    if head < 0:
+        raise RuntimeError(f"viser's client page has no <head>: {CLIENT_HTML}")
+    at = head + len(b"<head>")
+    return html[:at] + ANTIALIAS_SHIM + html[at:]
 
 
 def _sendable(code: int | None) -> int:

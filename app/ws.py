@@ -2,9 +2,10 @@
 
 Two tasks per connection. The *receiver* parses each message and folds it into the session's
 target state at once (microseconds: a flood never queues). The *framer* waits for the target to
-change, computes one frame on a compute thread (:meth:`Lab.run`), sends it, and looks again:
-whatever arrived meanwhile is already folded into the target, so it computes only the latest
-state. At most one computation per connection is in flight, and no frame is computed twice.
+change, computes one frame on a compute thread (:meth:`Lab.run`) with the 3D view (as often as
+:class:`~app.lab.ScenePacer` allows), sends it, and looks again: whatever arrived meanwhile is
+already folded into the target, so it computes only the latest state. At most one computation per
+connection is in flight, and no frame is computed twice.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from app import protocol, views
 from app.engine import ComputationTimeout
 from app.lab import Lab
 from app.protocol import Error, Frame, Hello, ProtocolError, ServerMessage, Welcome
-from app.session import Sent, Session
+from app.session import Reply, Sent, Session
 
 log = logging.getLogger(__name__)
 router = APIRouter()
@@ -132,20 +133,22 @@ class Connection:
         while True:
             await self.changed.wait()
             self.changed.clear()
-            work = self.lab.start_computation(self._compute, session, self.sent)
+            draw = self.lab.scenes.claim(session)  # the 3D view with this frame, or paced after it
+            work = self.lab.start_computation(self._compute, session, self.sent, draw)
             try:
-                text = await self.lab.within_budget(work)
+                reply = await self.lab.within_budget(work)
             except ComputationTimeout as error:  # over budget: refused like a bad geometry
                 await self._over_budget(session, work, error)
                 continue
             except Exception:  # a bug, not bad input (that is an error frame): keep the socket
                 log.exception("frame failed for session %s", session.id[:8])
-                text = protocol.dump(Error(field="message", message="internal error; the last good state "
-                                                                    "is kept", seq=session.seq))
-            if text is None:
-                continue
+                error = Error(field="message", message="internal error; the last good state is kept",
+                              seq=session.seq)
+                reply = Reply(error, protocol.dump(error))
+            if reply is None:
+                continue  # this socket has the state already
             async with self._send_lock:
-                await self.websocket.send_text(text)
+                await self.websocket.send_text(reply.text)
 
     async def _over_budget(self, session: Session, work: asyncio.Future[str | None],
                            error: ComputationTimeout) -> None:
@@ -160,17 +163,16 @@ class Connection:
             await work
         self.changed.set()
 
-    def _compute(self, session: Session, sent: Sent) -> str | None:
-        """On a compute thread: the frame (or why not) as JSON, and the student's 3D view redrawn."""
+    def _compute(self, session: Session, sent: Sent, draw: bool) -> Reply | None:
+        """On a compute thread: the frame (or why not), and, if ``draw``, the student's 3D view
+        redrawn first (its scene messages then reach the page just before the frame)."""
         reply = session.frame(sent)
-        if reply is None:
-            return None
-        if isinstance(reply.message, Frame):
+        if draw and reply is not None and isinstance(reply.message, Frame):
             try:
                 self.lab.show(session)
             except Exception:  # the 3D view is a view: a failure there must not cost the frame
                 log.exception("3D view update failed for session %s", session.id[:8])
-        return reply.text
+        return reply
 
     async def _text(self) -> str | None:
         message = await self.websocket.receive()

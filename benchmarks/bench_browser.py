@@ -24,7 +24,9 @@ next frame starts).
    + 20 ms. Diagnostic: the same updates with the 3D iframe ``display: none``.
 2. Drag of the magenta square (real mouse events through CDP, sent at 60 Hz without waiting for
    the page) for ``--drag-seconds``, then stop (button held): last pointer event -> the final
-   state on screen (target <= 150 ms); the page's frame rate and the rate of states on screen.
+   state on screen (target <= 150 ms): the first ``store._render`` of that d after which every
+   panel has drawn it (``store.renderedSeq`` reached its seq), on screen; the page's frame rate
+   and the rate of states on screen. The final geometry of part 3 is waited for the same way.
 3. Drag of the a2 y slider the same way for ``--slider-seconds``: distinct singular-curve
    redraws of p2 per second (target >= 10/s), and the chain input -> message -> frame -> redraw
    that explains the figure. Diagnostic: parts 2 and 3 again with the 3D iframe hidden.
@@ -234,7 +236,8 @@ INSTRUMENT_JS = r"""
     const want = upslab.toData('p2', last.x, last.y);
     const close = (d) => d && Math.abs(d[0] - want.x) < 1e-12 && Math.abs(d[1] - want.y) < 1e-12;
     const r = await B.waitFor(() => {
-      const r = B.renders.find((r) => r.t0 >= last.seen && close(r.d) && r.screen !== null);
+      const r = B.renders.find((r) => r.t0 >= last.seen && close(r.d) && r.screen !== null
+        && r.renderedSeq >= r.seq);
       return r || null;
     }, timeoutMs);
     return { last, want: [want.x, want.y], inside: want.inside, ok: Boolean(r) };
@@ -246,7 +249,7 @@ INSTRUMENT_JS = r"""
     const last = B.inputs.filter((i) => i.id === id).at(-1);
     const after = last ? last.seen : 0;
     const r = await B.waitFor(() => B.renders.find((r) => r.t0 >= after && r.a21 === value
-      && r.screen !== null && r.keys.includes('singular')) || null, timeoutMs);
+      && r.screen !== null && r.keys.includes('singular') && r.renderedSeq >= r.seq) || null, timeoutMs);
     return { value, after, ok: Boolean(r) };
   };
 
@@ -269,7 +272,10 @@ INSTRUMENT_JS = r"""
     const strings = [];
     const index = new Map();
     const intern = (value) => {
-      const text = JSON.stringify(value, (key, v) => (key.startsWith('_') ? undefined : v));
+      // Typed arrays (packed frame fields decode to Float64Array with NaN gaps) as plain arrays
+      // with null gaps: what Plotly draws from them, and what JSON can carry.
+      const text = JSON.stringify(value, (key, v) => (key.startsWith('_') ? undefined
+        : ArrayBuffer.isView(v) ? Array.from(v, (x) => (Number.isNaN(x) ? null : x)) : v));
       let i = index.get(text);
       if (i === undefined) { i = strings.length; strings.push(text); index.set(text, i); }
       return i;
@@ -692,7 +698,8 @@ async def part2(page: Any, seconds: float) -> dict[str, Any]:
     state_renders = [r for r in rec["renders"] if t_first <= r["t0"] <= t_last and "solutions" in r["keys"]]
     final_render = first(rec["renders"], lambda r: r["t0"] >= final["last"]["seen"] and r["d"]
                          and abs(r["d"][0] - final["want"][0]) < 1e-12
-                         and abs(r["d"][1] - final["want"][1]) < 1e-12 and r["screen"])
+                         and abs(r["d"][1] - final["want"][1]) < 1e-12 and r["screen"]
+                         and r["renderedSeq"] >= r["seq"])
     frames = [t for t in fps if t_first <= t <= t_last]
     intervals = [b - a for a, b in itertools.pairwise(frames)]
     # The square (drawn locally at the next animation frame) at the last pointer position.
@@ -762,7 +769,7 @@ async def part3(page: Any, seconds: float, slider_id: str = "slider-a21") -> dic
         if source:
             lags.append(r["screen"] - source[-1]["t"])
     final_render = first(renders, lambda r: r["a21"] == final["value"] and r["screen"]
-                         and r["t0"] >= final["after"])
+                         and r["t0"] >= final["after"] and r["renderedSeq"] >= r["seq"])
     sent = [s for s in rec["sent"] if s["type"] == "set_geometry" and t_first <= s["t"] <= t_last]
     arrivals = [a for a in rec["arrivals"] if a["singular"] and t_first <= a["t"] <= t_last]
     draws = [r["done"] - r["t0"] for r in renders if t_first <= r["t0"] <= t_last]

@@ -2,9 +2,10 @@
 //
 // - hello carries the session id kept in sessionStorage, so a reload or a reconnect restores the
 //   student's state (sessionStorage is per tab: two tabs are two students).
-// - sendLatest() is latest-wins: a flood of set_lengths/set_geometry collapses to the newest message
-//   of each type, flushed once per animation frame and held back while the socket is still busy
-//   sending; the server collapses again on its side.
+// - sendLatest() is latest-wins: an isolated change goes out at once (waiting for the next
+//   animation frame would add up to 16 ms to every slider step); a flood of set_lengths/set_geometry
+//   collapses to the newest message of each type, flushed once per animation frame and held back
+//   while the socket is still busy sending; the server collapses again on its side.
 // - Reconnects with backoff; pending latest-wins messages survive and go out after the welcome.
 // - Behind a load balancer (deploy/nginx.conf) a reconnect may land on another instance, which does
 //   not know this session: its welcome carries a new id. The client then re-sends its last state
@@ -36,6 +37,21 @@ export class Connection {
     this.last = this._loadLast(); // {geometry, d, selected} of the newest frame
     this.restoring = null;    // {d, selected, until}: the state re-sent to a new session
     this.restores = 0;        // how many times a lost session was restored (tests, the console)
+    this.asking = new Map();  // type -> the newest latest-wins message written, until its frame comes
+    this.lastAsked = new Map(); // type -> [time of the newest write, of the one before]
+  }
+
+  /** A change of this type was sent whose frame has not come yet: the state on hand is superseded. */
+  awaiting(type) {
+    return this.asking.has(type);
+  }
+
+  /** Latest-wins messages of this type went out in a stream (two within ``ms``, the last one
+   * within ``ms`` of now): a slider or the square is being dragged. */
+  streaming(type, ms) {
+    const [last, before] = this.lastAsked.get(type) ?? [-Infinity, -Infinity];
+    const now = performance.now();
+    return now - last < ms && last - before < ms;
   }
 
   get session() {
@@ -78,6 +94,8 @@ export class Connection {
   sendLatest(message) {
     this.pending.delete(message.type); // re-insert: Map order = order of the latest edits
     this.pending.set(message.type, message);
+    if (this._flushScheduled) return; // one went out in this frame: the next frame sends the newest
+    this._flush();
     this._scheduleFlush();
   }
 
@@ -107,10 +125,12 @@ export class Connection {
       this._flush(true);
     } else if (message.type === "frame") {
       if (this._holdBack(message)) return; // not remembered either: the restore target stays
+      this._answered(message);
       this._remember(message);
       this.onFrame?.(message);
     } else if (message.type === "error") {
       this.restoring = null;
+      this.asking.clear(); // refused: no frame will answer it
       this.onError?.(message);
     }
   }
@@ -176,6 +196,22 @@ export class Connection {
   _write(message) {
     this.ws.send(JSON.stringify(message));
     this.sent += 1;
+    if (message.type === "set_lengths" || message.type === "set_geometry") {
+      this.asking.set(message.type, message);
+      this.lastAsked.set(message.type, [performance.now(), this.lastAsked.get(message.type)?.[0] ?? -Infinity]);
+    } else if (message.type === "load_preset" || message.type === "reset") {
+      this.asking.clear(); // a new state: whatever was asked before is superseded by it
+    }
+  }
+
+  /** The frame answers the newest set_lengths / set_geometry when it carries what they asked. */
+  _answered(frame) {
+    const lengths = this.asking.get("set_lengths");
+    if (lengths && sameNumbers(frame.d, lengths.d)) this.asking.delete("set_lengths");
+    const geometry = this.asking.get("set_geometry");
+    if (geometry && frame.geometry && sameNumbers(flatGeometry(frame.geometry), flatGeometry(geometry.geometry))) {
+      this.asking.delete("set_geometry");
+    }
   }
 }
 
@@ -187,4 +223,12 @@ export function socketUrl(path = "ws") {
   url.hash = "";
   url.search = "";
   return url.href;
+}
+
+function flatGeometry(g) {
+  return [g.r, ...(g.a1 ?? []), ...(g.a2 ?? []), ...(g.b1 ?? []), ...(g.b2 ?? [])];
+}
+
+function sameNumbers(a, b) {
+  return Array.isArray(a) && Array.isArray(b) && a.length === b.length && a.every((x, i) => x === b[i]);
 }

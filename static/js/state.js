@@ -1,10 +1,20 @@
 // The client's copy of one student's state: frames are deltas (docs/protocol.md), merged here.
 // Panels never read the socket: they get the merged state and the set of keys that changed,
 // at most once per animation frame, however many frames arrived in between.
+//
+// Rendering keeps up with a drag by drawing only what the student will still see:
+// - a state already superseded by new lengths on their way (the square moved again; their frame
+//   comes within milliseconds) is not drawn, so the newest state never waits behind it: the
+//   final state of a drag is drawn as soon as it arrives;
+// - while a design slider streams geometries, the panels added as ``deferrable`` (the heavy plots
+//   other than p2) draw at most every DEFER_MS; p2's curves follow every frame. When the stream
+//   stops, everything is drawn.
 
 import { PI, wrap } from "./plot.js";
 
 export const TRAIL_LENGTH = 300; // points kept per label and per variable
+const HOLD_MS = 100;  // a superseded state waits at most this long after the last drawing
+const DEFER_MS = 200; // deferrable panels during a geometry stream
 
 export class Store {
   constructor() {
@@ -18,12 +28,18 @@ export class Store {
     this.trails = { alpha: new Map(), beta: new Map() };
     this.trailsVersion = 0;
     this._changed = new Set();
-    this._panels = [];
+    this._panels = [];        // {panel, deferrable, pending: keys changed since it last drew}
     this._scheduled = false;
+    this._timer = 0;
+    this._lastDrawn = -Infinity;    // when panels last drew
+    this._lastDeferred = -Infinity; // when the deferrable panels last drew
+    // Set by main.js from the connection: is a newer d on its way; is a geometry stream on.
+    this.superseded = () => false;
+    this.streaming = () => false;
   }
 
-  addPanel(panel) {
-    this._panels.push(panel);
+  addPanel(panel, { deferrable = false } = {}) {
+    this._panels.push({ panel, deferrable, pending: new Set() });
   }
 
   applyWelcome(welcome) {
@@ -130,20 +146,41 @@ export class Store {
     requestAnimationFrame(() => this._render());
   }
 
+  /** Draw again after ``ms`` (what was held back or deferred), unless a frame comes first. */
+  _later(ms) {
+    if (this._timer) return;
+    this._timer = setTimeout(() => { this._timer = 0; this._schedule(); }, ms);
+  }
+
   async _render() {
     this._scheduled = false;
+    const now = performance.now();
+    if (this.superseded() && now - this._lastDrawn < HOLD_MS) {
+      this._later(HOLD_MS); // its successor normally comes first; if not, draw what there is
+      return;
+    }
     const changed = this._changed;
     this._changed = new Set();
+    const defer = this.streaming() && now - this._lastDeferred < DEFER_MS;
     const seq = this.state.seq ?? -1;
     const drawing = [];
-    for (const panel of this._panels) {
+    let deferred = false;
+    for (const entry of this._panels) {
+      for (const key of changed) entry.pending.add(key);
+      if (!entry.pending.size) continue;
+      if (defer && entry.deferrable) { deferred = true; continue; }
+      const keys = entry.pending;
+      entry.pending = new Set();
       try {
-        drawing.push(panel.update(this.state, changed, this));
+        drawing.push(entry.panel.update(this.state, keys, this));
       } catch (error) {
         console.error("panel update failed", error); // one broken panel must not blank the others
       }
     }
+    this._lastDrawn = now;
+    if (!defer) this._lastDeferred = now;
+    if (deferred) this._later(DEFER_MS);
     await Promise.allSettled(drawing);
-    if (seq > this.renderedSeq) this.renderedSeq = seq;
+    if (!deferred && seq > this.renderedSeq) this.renderedSeq = seq;
   }
 }

@@ -23,7 +23,7 @@ from viser import _messages as viser_messages
 from websockets.asyncio.client import ClientConnection, connect
 
 from app.scene import LEG_NODES, MechanismScene
-from app.viser_bridge import CLIENT_HTML, ViserBridge
+from app.viser_bridge import CLIENT_HTML, ViserBridge, client_page
 from kinematics.geometry import PRESETS
 
 ARTIFACTS = Path(__file__).resolve().parents[2] / "artifacts"
@@ -128,7 +128,7 @@ def test_client_page_is_served_self_contained(live: LiveServer) -> None:
         page = client.get("/viser/")
         assert page.status_code == 200
         assert page.headers["content-type"].startswith("text/html")
-        assert page.content == CLIENT_HTML.read_bytes()
+        assert page.content == client_page(CLIENT_HTML.read_bytes())
         assert "<title>Viser</title>" in page.text
         csp = page.headers["content-security-policy"]
         assert "default-src 'self'" in csp and "connect-src 'self'" in csp

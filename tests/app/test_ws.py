@@ -355,7 +355,7 @@ def test_a_slow_recompute_for_one_student_does_not_block_another(live: LiveServe
     run(scenario())
 
 
-def test_every_frame_redraws_the_students_3d_view(live: LiveServer) -> None:
+def test_the_students_3d_view_follows_every_change(live: LiveServer) -> None:
     shown: list[tuple[Any, ...]] = []
 
     class Recorder:
@@ -371,10 +371,16 @@ def test_every_frame_redraws_the_students_3d_view(live: LiveServer) -> None:
         lab.bridge.scenes_for = lambda key: (Recorder(),) if key == view else ()
         await student.send(type="set_lengths", d=[0.3, 0.23])
         frame, _ = await student.frame_at([0.3, 0.23])
+        pose = (frame["pose"]["alpha"], frame["pose"]["beta"], frame["pose"]["assemblable"])
+        # So soon after the first frame, the 3D view is paced (app.lab.ScenePacer): it follows
+        # within the interval, with the newest state.
+        deadline = time.monotonic() + 2
+        while not shown or shown[-1][1:] != pose:
+            assert time.monotonic() < deadline, f"the 3D view never showed {pose}: {shown[-1:]}"
+            await asyncio.sleep(0.02)
         geometry, alpha, beta, assemblable = shown[-1]
         assert geometry.to_dict() == student.first["geometry"]
-        assert (alpha, beta, assemblable) == (frame["pose"]["alpha"], frame["pose"]["beta"],
-                                              frame["pose"]["assemblable"])
+        assert (alpha, beta, assemblable) == pose
         await student.close()
 
     try:

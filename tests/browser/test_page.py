@@ -95,7 +95,9 @@ def test_page_loads_with_every_panel_drawn(lab: Lab) -> None:
     assert page.locator("#preset option").count() >= 3
     assert page.locator("#status-text").inner_text().strip() == state["status"]["text"]
     assert page.locator("#connection").inner_text() == "connected"
-    assert page.locator("#viser-frame").get_attribute("src") == lab.page.evaluate("upslab.welcome.viser_url")
+    # The page may add rendering settings (software WebGL: see viewer.js) after the view's URL.
+    src = page.locator("#viser-frame").get_attribute("src")
+    assert src.split("?")[0] == lab.page.evaluate("upslab.welcome.viser_url")
     wait_viser_drawn(lab)
     page.wait_for_timeout(1500)  # let the 3D view settle before the screenshot and the log check
     lab.screenshot("page-initial")
@@ -149,6 +151,37 @@ def test_moving_d1_updates_every_panel_and_the_3d_pose(lab: Lab) -> None:
     slider.fill(str(round(target - 0.02, 4)))
     wait_d(lab, round(target - 0.02, 4), None, tol=2e-4)
     lab.screenshot("d1-moved")
+    lab.recorder.assert_clean()
+
+
+def test_a_burst_of_slider_inputs_ends_on_the_final_state(lab: Lab) -> None:
+    """Slider floods collapse (never a backlog): 40 d1 inputs in one task, then 20 a2 y inputs, each
+    superseding the last; the page ends with every panel drawn from the final values."""
+    page = lab.open()
+    wait_viser_drawn(lab)
+    before = lab.state()
+    sent_before = page.evaluate("upslab.connection.sent")
+    burst = """([id, values]) => { const s = document.getElementById(id);
+        for (const v of values) { s.value = String(v); s.dispatchEvent(new Event('input', {bubbles: true})); }
+        return Number(s.value); }"""
+    d1 = page.evaluate(burst, ["slider-d1", [round(before["d"][0] + 2e-4 * k, 4) for k in range(1, 41)]])
+    after = wait_d(lab, d1, before["d"][1])
+    # Leading edge plus one per animation frame: far fewer messages than inputs.
+    assert page.evaluate("upslab.connection.sent") - sent_before < 10
+    sq = trace(lab, "p2", "current (d1, d2)")
+    assert sq["x"] == [pytest.approx(d1)]
+    assert page.evaluate("upslab.renderedSeq") >= after["seq"]
+
+    y = before["geometry"]["a2"][1]
+    a21 = page.evaluate(burst, ["slider-a21", [round(y + 1e-3 * k, 3) for k in range(1, 21)]])
+    page.wait_for_function(
+        "(v) => upslab.state.geometry.a2[1] === v && upslab.renderedSeq >= upslab.state.seq", arg=a21,
+        timeout=15_000)
+    state = lab.state()
+    # The plots deferred during the geometry stream (p4 here) caught up: they show the final state.
+    alpha = sorted(round(wrap(s["alpha"][0]), 6) for s in state["solutions"])
+    drawn = trace(lab, "p4", "solutions")
+    assert sorted(round(x, 6) for x in drawn["x"]) == alpha
     lab.recorder.assert_clean()
 
 

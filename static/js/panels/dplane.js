@@ -10,7 +10,7 @@ import { unpackLines } from "../packed.js";
 const GRAB_PX = { mouse: 14, pen: 16, touch: 26 }; // how close to the square a press grabs it
 const CLICK_PX = 5;                                // a press that moves less than this is a click
 
-export function createDPlane(container, { sendLengthsNow }) {
+export function createDPlane(container, { sendLengths, sendLengthsNow }) {
   const gd = container;
   followSize(gd);
   let singularTraces = emptySingular();
@@ -94,13 +94,15 @@ export function createDPlane(container, { sendLengthsNow }) {
     overlay.hidden = false;
   }
 
+  // The lengths go out at once (latest-wins: at most one per animation frame, see socket.js), so
+  // the page knows before its next frame that the state it holds is superseded; the overlay moves
+  // in that frame.
   function scheduleSend() {
+    if (localD) sendLengths(localD);
     if (sendFrame) return;
     sendFrame = requestAnimationFrame(() => {
       sendFrame = 0;
-      if (!localD) return;
-      sendLengthsNow(localD);
-      moveOverlay(localD);
+      if (localD) moveOverlay(localD);
     });
   }
 
@@ -181,8 +183,9 @@ export function createDPlane(container, { sendLengthsNow }) {
         dirty = true;
       }
       if (changed.has("d") && state.d) {
-        if (!drag) localD = null; // the server's answer replaces the optimistic square
-        dirty = true;
+        // While dragging, the overlay is the square: redrawing the plot (its curves too) for each
+        // new d would only delay the other panels; the release redraws it.
+        if (!drag) { localD = null; dirty = true; } // the server's answer replaces the optimistic square
       }
       return dirty ? redraw() : undefined;
     },

@@ -3,6 +3,11 @@
 import { hexOf, nameOf } from "../colors.js";
 
 const NOT_ASSEMBLABLE = "not assemblable: complex solution, real parts shown";
+// Without a GPU (SwiftShader, llvmpipe: headless browsers, classroom VMs) every 3D frame is drawn
+// on the CPU and read back on this page's main thread, the plots' thread: half the pixels and no
+// multisampling make a frame about four times cheaper, at a softer picture.
+const SOFTWARE_RENDERER = /swiftshader|llvmpipe|softpipe|software|basic render/i;
+const SOFTWARE_DPR = 0.5;
 
 export function createViewer(root) {
   const frame = root.querySelector("#viser-frame");
@@ -25,7 +30,8 @@ export function createViewer(root) {
     update(state, changed, store) {
       if (changed.has("welcome") && store.welcome?.viser_url) {
         // Same URL after a reconnect: keep the running viewer instead of reloading it.
-        if (frame.getAttribute("src") !== store.welcome.viser_url) frame.setAttribute("src", store.welcome.viser_url);
+        const url = viewerUrl(store.welcome.viser_url);
+        if (frame.getAttribute("src") !== url) frame.setAttribute("src", url);
       }
       if (!changed.has("pose") || !state.pose) return;
       const pose = state.pose;
@@ -61,6 +67,28 @@ function fitWideViewport(frame, hook) {
   };
   new ResizeObserver(fit).observe(box);
   fit();
+}
+
+/** viser's page URL, with the lighter settings when WebGL renders in software. */
+function viewerUrl(url) {
+  if (!softwareWebGL()) return url;
+  const dpr = SOFTWARE_DPR * (window.devicePixelRatio || 1);
+  return `${url}${url.includes("?") ? "&" : "?"}fixedDpr=${dpr}&antialias=off`; // see app/viser_bridge.py
+}
+
+let software = null;
+
+function softwareWebGL() {
+  if (software !== null) return software;
+  software = false;
+  try {
+    const gl = document.createElement("canvas").getContext("webgl");
+    const info = gl?.getExtension("WEBGL_debug_renderer_info");
+    const renderer = info ? gl.getParameter(info.UNMASKED_RENDERER_WEBGL) : gl?.getParameter(gl.RENDERER);
+    software = SOFTWARE_RENDERER.test(String(renderer ?? ""));
+    gl?.getExtension("WEBGL_lose_context")?.loseContext();
+  } catch { /* no WebGL at all: viser will say so itself */ }
+  return software;
 }
 
 /** The pose carries real parts; accept [re, im] too. */
