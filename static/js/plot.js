@@ -61,17 +61,6 @@ export function wrap(angle) {
   return t - PI;
 }
 
-/** Concatenate polylines into one x/y pair separated by nulls (one trace instead of many). */
-export function joinPolylines(polylines) {
-  const x = [];
-  const y = [];
-  for (const line of polylines ?? []) {
-    if (x.length) { x.push(null); y.push(null); }
-    for (const [u, v] of line) { x.push(u); y.push(v); }
-  }
-  return { x, y };
-}
-
 /** Draw (or redraw) a figure; resolves when Plotly is done. */
 export function draw(gd, data, layout) {
   return Plotly.react(gd, data, layout, CONFIG);
