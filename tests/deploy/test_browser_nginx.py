@@ -78,8 +78,9 @@ def test_the_page_through_nginx_survives_the_loss_of_its_instance(browser: objec
         state = page.evaluate("({d: upslab.state.d, selected: upslab.state.selected})")
         assert state == {"d": d, "selected": label}, state
         assert home() != first
-        page.wait_for_function("() => document.querySelector('#viser-frame').getAttribute('src') "
-                               "=== upslab.welcome.viser_url", timeout=15_000)
+        # The new session's 3D view (viewer.js may add the software-WebGL settings as a query).
+        page.wait_for_function("() => document.querySelector('#viser-frame').getAttribute('src')"
+                               ".split('?')[0] === upslab.welcome.viser_url", timeout=15_000)
         for plot in PLOTS:
             assert page.locator(f"#{plot}-plot .main-svg").count() > 0
         assert not page_errors, page_errors
