@@ -46,30 +46,21 @@ import math
 import os
 import random
 import signal
-import socket
 import statistics
 import subprocess
 import sys
 import time
-import urllib.error
-import urllib.request
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from tests.harness import CHROMIUM, CHROMIUM_ARGS, free_port, wait_http  # noqa: E402  (as the tests)
+
 ARTIFACTS = ROOT / "artifacts"
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = [  # as tests/browser/conftest.py
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--no-first-run",
-    "--disable-sync",
-    "--enable-unsafe-swiftshader",
-]
 VIEWPORT = {"width": 1600, "height": 1000}
 PLOTS = ("p2", "p4", "p5", "p7", "p8")
 PLOT_IDS = tuple(f"{p}-plot" for p in PLOTS)
@@ -306,12 +297,6 @@ INSTRUMENT_JS = r"""
 # ---- the server and the browser ----------------------------------------------------------------------
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as handle:
-        handle.bind(("127.0.0.1", 0))
-        return int(handle.getsockname()[1])
-
-
 @contextlib.contextmanager
 def server() -> Iterator[tuple[str, subprocess.Popen[bytes]]]:
     """The real app under uvicorn on a free loopback port (as tests/browser/conftest.py)."""
@@ -327,26 +312,10 @@ def server() -> Iterator[tuple[str, subprocess.Popen[bytes]]]:
                                    start_new_session=True)
         try:
             base = f"http://127.0.0.1:{port}"
-            wait_http(base + "/", process)
+            wait_http(base + "/", process, logs=(ARTIFACTS / "bench-browser-server.log",), timeout=90)
             yield base, process
         finally:
             stop(process)
-
-
-def wait_http(url: str, process: subprocess.Popen[bytes], timeout: float = 90.0) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if process.poll() is not None:
-            raise RuntimeError(f"the app exited with status {process.returncode} before serving {url} "
-                               f"(see {ARTIFACTS / 'bench-browser-server.log'})")
-        try:
-            with urllib.request.urlopen(url, timeout=2) as response:
-                if response.status == 200:
-                    return
-        except (urllib.error.URLError, ConnectionError, TimeoutError):
-            pass
-        time.sleep(0.2)
-    raise RuntimeError(f"the app did not answer {url} within {timeout:.0f} s")
 
 
 def stop(process: subprocess.Popen[bytes]) -> None:

@@ -48,7 +48,6 @@ import os
 import re
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -64,6 +63,10 @@ from websockets.asyncio.client import ClientConnection, connect
 from websockets.exceptions import ConnectionClosed
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from tests.harness import free_port, nginx_config, wait_http  # noqa: E402  (as the deploy tests)
+
 NGINX_CONF = ROOT / "deploy" / "nginx.conf"
 UPSLAB = Path(sys.executable).with_name("upslab")
 PREFIX = "/upslab"
@@ -138,31 +141,6 @@ def tree_rss(pids: list[int]) -> int:
     return total
 
 
-def free_port() -> int:
-    with socket.socket() as handle:
-        handle.bind(("127.0.0.1", 0))
-        return int(handle.getsockname()[1])
-
-
-def wait_http(url: str, process: subprocess.Popen[bytes], log: Path, timeout: float = 90) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if process.poll() is not None:
-            raise RuntimeError(f"{log.name}: exited with {process.returncode}:\n{tail(log)}")
-        with contextlib.suppress(httpx.HTTPError):
-            if httpx.get(url, timeout=2, trust_env=False).status_code == 200:
-                return
-        time.sleep(0.2)
-    raise RuntimeError(f"{url} did not answer within {timeout:.0f} s:\n{tail(log)}")
-
-
-def tail(path: Path, lines: int = 20) -> str:
-    try:
-        return "\n".join(path.read_text(errors="replace").splitlines()[-lines:])
-    except OSError:
-        return ""
-
-
 def stop(process: subprocess.Popen[bytes], sig: int = signal.SIGTERM) -> None:
     if process.poll() is None:
         process.send_signal(sig)
@@ -187,25 +165,6 @@ def start_instance(name: str, port: int, tmp: Path, compute_processes: int | Non
             stdout=out,
             stderr=subprocess.STDOUT,
         )
-
-
-def nginx_config(template: str, ports: list[int], listen: int, tmp: Path) -> str:
-    """``deploy/nginx.conf`` with our upstream ports, loopback only, temp paths under ``tmp``."""
-    servers = re.findall(r"^\s*server 127\.0\.0\.1:\d+", template, flags=re.M)
-    assert len(servers) == len(ports), "deploy/nginx.conf should list one upstream per instance"
-    text = template
-    for old, port in zip(servers, ports, strict=True):
-        text = text.replace(old, re.sub(r":\d+$", f":{port}", old), 1)
-    text, listens = re.subn(r"^(\s*)listen \d+;", rf"\g<1>listen 127.0.0.1:{listen};", text, flags=re.M)
-    assert listens == 1, "deploy/nginx.conf should have one `listen PORT;`"
-    temp = "".join(
-        f"    {kind}_temp_path {tmp / kind};\n"
-        for kind in ("client_body", "proxy", "fastcgi", "uwsgi", "scgi")
-    )
-    text = text.replace("http {\n", f"http {{\n    access_log off;\n{temp}", 1)
-    if os.geteuid() == 0:  # workers would run as nobody and could not read the temp folder
-        text = "user root;\n" + text
-    return text
 
 
 @dataclass
@@ -233,7 +192,7 @@ def single(tmp: Path, compute_processes: int | None) -> Deployment:
         "A", "", f"ws://127.0.0.1:{port}/ws", [process.pid], processes=[process], describe="1 x upslab serve"
     )
     try:
-        wait_http(f"http://127.0.0.1:{port}/healthz", process, tmp / "instance-A.log")
+        wait_http(f"http://127.0.0.1:{port}/healthz", process, logs=(tmp / "instance-A.log",), timeout=90)
     except BaseException:
         deployment.close()
         raise
@@ -268,8 +227,9 @@ def behind_nginx(tmp: Path, compute_processes: int | None) -> Deployment:
     )
     try:
         for name, process, port in zip("AB", instances, ports, strict=True):
-            wait_http(f"http://127.0.0.1:{port}/healthz", process, tmp / f"instance-{name}.log")
-        wait_http(f"{deployment.http_url}healthz", proxy, tmp / "nginx.out")
+            log = tmp / f"instance-{name}.log"
+            wait_http(f"http://127.0.0.1:{port}/healthz", process, logs=(log,), timeout=90)
+        wait_http(f"{deployment.http_url}healthz", proxy, logs=(tmp / "nginx.out",), timeout=90)
     except BaseException:
         deployment.close()
         raise

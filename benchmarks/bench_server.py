@@ -24,7 +24,6 @@ import json
 import math
 import os
 import re
-import socket
 import statistics
 import subprocess
 import sys
@@ -47,6 +46,7 @@ from kinematics import preset, solve  # noqa: E402
 from kinematics.curves import constraint_curves  # noqa: E402
 from kinematics.graph import polynomial_graph  # noqa: E402
 from kinematics.tracking import Tracker  # noqa: E402
+from tests.harness import free_port  # noqa: E402
 
 TARGET_WORK_MS = 5.0
 TARGET_P95_MS = 100.0
@@ -192,12 +192,6 @@ async def student_run(student: Student, url: str, rate: float, seconds: float, s
         await asyncio.wait_for(student.final_seen.wait(), FINAL_WAIT)
     receiver.cancel()
     await ws.close()
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def family(pid: int) -> list[int]:

@@ -12,17 +12,7 @@ from pathlib import Path
 import pytest
 from playwright import sync_api
 
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--no-first-run",
-    "--disable-sync",
-    # WebGL (viser's 3D view) in software: without a GPU, recent Chromium needs this opt-in.
-    "--enable-unsafe-swiftshader",
-]
+from tests.harness import CHROMIUM, CHROMIUM_ARGS
 
 
 @pytest.fixture(scope="session")

@@ -10,12 +10,8 @@ from __future__ import annotations
 
 import contextlib
 import os
-import socket
 import subprocess
 import sys
-import time
-import urllib.error
-import urllib.request
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,37 +19,18 @@ from urllib.parse import urlsplit
 
 import pytest
 
+from tests.harness import free_port, wait_http
+
 ROOT = Path(__file__).resolve().parents[2]
 ARTIFACTS = ROOT / "artifacts"
 LOCAL_HOSTS = {"127.0.0.1", "localhost", "[::1]", "::1"}
 LOCAL_SCHEMES = {"data", "blob", "about", "chrome-error"}
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as handle:
-        handle.bind(("127.0.0.1", 0))
-        return int(handle.getsockname()[1])
-
-
-def _wait_http(url: str, process: subprocess.Popen[bytes], timeout: float = 60.0) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if process.poll() is not None:
-            raise RuntimeError(f"the app exited with status {process.returncode} before serving {url}")
-        try:
-            with urllib.request.urlopen(url, timeout=2) as response:
-                if response.status == 200:
-                    return
-        except (urllib.error.URLError, ConnectionError, TimeoutError):
-            pass
-        time.sleep(0.2)
-    raise RuntimeError(f"the app did not answer {url} within {timeout:.0f} s")
-
-
 @pytest.fixture(scope="session")
 def app_url() -> Iterator[str]:
     """The base URL of the real app, served by uvicorn on a free loopback port."""
-    port = _free_port()
+    port = free_port()
     log = (ARTIFACTS / "browser-server.log")
     ARTIFACTS.mkdir(exist_ok=True)
     command = [sys.executable, "-m", "uvicorn", "app.main:create_app", "--factory",
@@ -63,7 +40,7 @@ def app_url() -> Iterator[str]:
         process = subprocess.Popen(command, cwd=ROOT, stdout=out, stderr=subprocess.STDOUT, env=env)
         try:
             base = f"http://127.0.0.1:{port}"
-            _wait_http(base + "/", process)
+            wait_http(base + "/", process, logs=(log,))
             yield base
         finally:
             process.terminate()

@@ -11,10 +11,8 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import re
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -26,16 +24,12 @@ import httpx
 import pytest
 from websockets.sync.client import ClientConnection, connect
 
+from tests.harness import free_port, nginx_config, wait_http
+
 ROOT = Path(__file__).resolve().parents[2]
 NGINX_CONF = ROOT / "deploy" / "nginx.conf"
 PREFIX = "/upslab"
 UPSLAB = Path(sys.executable).with_name("upslab")
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as handle:
-        handle.bind(("127.0.0.1", 0))
-        return int(handle.getsockname()[1])
 
 
 def nginx_binary() -> str:
@@ -45,24 +39,6 @@ def nginx_binary() -> str:
         pytest.fail("nginx is missing: the scale-out test needs Debian's nginx "
                     "(scripts/setup.sh --browser, or: apt-get install -y nginx)", pytrace=False)
     return found
-
-
-def nginx_config(template: str, ports: list[int], listen: int, tmp: Path) -> str:
-    """``deploy/nginx.conf`` for this test: our ports, loopback only, temp files under ``tmp``."""
-    servers = re.findall(r"^\s*server 127\.0\.0\.1:\d+", template, flags=re.M)
-    assert len(servers) == len(ports), "deploy/nginx.conf should list one upstream per test instance"
-    text = template
-    for old, port in zip(servers, ports, strict=True):
-        text = text.replace(old, re.sub(r":\d+$", f":{port}", old), 1)
-    text, listens = re.subn(r"^(\s*)listen \d+;", rf"\g<1>listen 127.0.0.1:{listen};", text, flags=re.M)
-    assert listens == 1, "deploy/nginx.conf should have one `listen PORT;`"
-    temp = "".join(f"    {kind}_temp_path {tmp / kind};\n"
-                   for kind in ("client_body", "proxy", "fastcgi", "uwsgi", "scgi"))
-    text = text.replace("http {\n", f"http {{\n    access_log {tmp / 'access.log'};\n{temp}", 1)
-    text = text.replace("worker_processes auto;", "worker_processes 2;")
-    if os.geteuid() == 0:  # workers would run as nobody and could not read the temp folder
-        text = "user root;\n" + text
-    return text
 
 
 class Instance:
@@ -104,7 +80,8 @@ class Cluster:
         self.port = free_port()
         conf = tmp / "nginx.conf"
         ports = [i.port for i in self.instances]
-        conf.write_text(nginx_config(NGINX_CONF.read_text(), ports, self.port, tmp))
+        conf.write_text(nginx_config(NGINX_CONF.read_text(), ports, self.port, tmp,
+                                     access_log=tmp / "access.log", workers=2))
         (tmp / "logs").mkdir(exist_ok=True)  # nginx -p looks for logs/ before reading -g
         globals_ = f"daemon off; pid {tmp / 'nginx.pid'}; error_log {tmp / 'error.log'};"
         self.nginx_log = tmp / "nginx.out"
@@ -113,8 +90,8 @@ class Cluster:
             self.nginx = subprocess.Popen(command, stdout=out, stderr=subprocess.STDOUT)
         try:
             for instance in self.instances:
-                self._wait(instance.url + "/healthz", instance.process, instance.log)
-            self._wait(self.url + "/healthz", self.nginx, self.nginx_log)
+                wait_http(instance.url + "/healthz", instance.process, logs=(instance.log,))
+            wait_http(self.url + "/healthz", self.nginx, logs=(self.nginx_log, tmp / "error.log"))
         except BaseException:
             self.stop()
             raise
@@ -131,18 +108,6 @@ class Cluster:
     def instance(self, name: str) -> Instance:
         return next(i for i in self.instances if i.name == name)
 
-    def _wait(self, url: str, process: subprocess.Popen[bytes], log: Path, timeout: float = 60) -> None:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if process.poll() is not None:
-                raise AssertionError(f"{log.name}: exited with {process.returncode}:\n{_tail(log)}"
-                                     f"\n{_tail(self.tmp / 'error.log')}")
-            with contextlib.suppress(httpx.HTTPError):
-                if httpx.get(url, timeout=2, trust_env=False).status_code == 200:
-                    return
-            time.sleep(0.2)
-        raise AssertionError(f"{url} did not answer within {timeout:.0f} s:\n{_tail(log)}")
-
     def stop(self) -> None:
         if self.nginx.poll() is None:
             self.nginx.send_signal(signal.SIGQUIT)  # graceful: lets workers finish
@@ -153,13 +118,6 @@ class Cluster:
                 self.nginx.wait(timeout=10)
         for instance in self.instances:
             instance.stop()
-
-
-def _tail(path: Path, lines: int = 30) -> str:
-    try:
-        return "\n".join(path.read_text(errors="replace").splitlines()[-lines:])
-    except OSError:
-        return ""
 
 
 @pytest.fixture(scope="module")

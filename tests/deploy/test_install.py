@@ -22,7 +22,8 @@ from pathlib import Path
 import httpx
 import pytest
 
-from tests.deploy.conftest import ROOT, free_port
+from tests.deploy.conftest import ROOT
+from tests.harness import free_port, wait_http
 
 pytestmark = pytest.mark.deploy
 
@@ -97,7 +98,7 @@ def test_the_dockerfile_install_works_in_a_fresh_virtualenv(tmp_path: Path) -> N
         server = subprocess.Popen(argv, cwd=home, env=server_env, stdout=out, stderr=subprocess.STDOUT)
     try:
         base = f"http://127.0.0.1:{port}"
-        _wait(base + "/healthz", server, log)
+        wait_http(base + "/healthz", server, logs=(log,))
         page = httpx.get(base + "/", trust_env=False)
         assert page.status_code == 200
         for panel in range(1, 9):
@@ -126,18 +127,3 @@ def test_the_dockerfile_install_works_in_a_fresh_virtualenv(tmp_path: Path) -> N
         if server.poll() is None:
             server.kill()
             server.wait(timeout=10)
-
-
-def _wait(url: str, process: subprocess.Popen[bytes], log: Path, timeout: float = 60) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if process.poll() is not None:
-            raise AssertionError(f"the installed server exited with {process.returncode}:\n"
-                                 + log.read_text()[-3000:])
-        try:
-            if httpx.get(url, timeout=2, trust_env=False).status_code == 200:
-                return
-        except httpx.HTTPError:
-            pass
-        time.sleep(0.2)
-    raise AssertionError(f"{url} did not answer within {timeout:.0f} s:\n" + log.read_text()[-3000:])

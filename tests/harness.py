@@ -1,0 +1,86 @@
+"""The real processes the tests and the benchmarks start: free loopback ports, waiting for a server to
+answer, Debian's Chromium, and ``deploy/nginx.conf`` made runnable from a temporary folder.
+
+No pytest here: ``benchmarks/`` imports it too, so both measure and test the same set-up.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import socket
+import subprocess
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import httpx
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--no-first-run",
+    "--disable-sync",
+    # WebGL (viser's 3D view) in software: without a GPU, recent Chromium needs this opt-in.
+    "--enable-unsafe-swiftshader",
+]
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as handle:
+        handle.bind(("127.0.0.1", 0))
+        return int(handle.getsockname()[1])
+
+
+def tail(path: Path, lines: int = 30) -> str:
+    """The last ``lines`` of a log ("" if there is none yet)."""
+    try:
+        return "\n".join(path.read_text(errors="replace").splitlines()[-lines:])
+    except OSError:
+        return ""
+
+
+def wait_http(url: str, process: subprocess.Popen[bytes], logs: Sequence[Path] = (),
+              timeout: float = 60.0) -> None:
+    """Until ``url`` answers 200; ``RuntimeError`` with the tails of ``logs`` if ``process`` exits
+    first or ``timeout`` seconds pass."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if process.poll() is not None:
+            raise RuntimeError(f"exited with status {process.returncode} before serving {url}"
+                               + _tails(logs))
+        try:
+            if httpx.get(url, timeout=2, trust_env=False).status_code == 200:
+                return
+        except httpx.HTTPError:
+            pass
+        time.sleep(0.2)
+    raise RuntimeError(f"{url} did not answer within {timeout:.0f} s" + _tails(logs))
+
+
+def _tails(logs: Sequence[Path]) -> str:
+    return "".join(f"\n--- {log.name}:\n{tail(log)}" for log in logs)
+
+
+def nginx_config(template: str, ports: list[int], listen: int, tmp: Path,
+                 access_log: Path | None = None, workers: int | None = None) -> str:
+    """``deploy/nginx.conf`` with our upstream ports, listening on loopback only, temp files under
+    ``tmp``; ``access_log`` None: off; ``workers``: instead of ``auto``."""
+    servers = re.findall(r"^\s*server 127\.0\.0\.1:\d+", template, flags=re.M)
+    assert len(servers) == len(ports), "deploy/nginx.conf should list one upstream per instance"
+    text = template
+    for old, port in zip(servers, ports, strict=True):
+        text = text.replace(old, re.sub(r":\d+$", f":{port}", old), 1)
+    text, listens = re.subn(r"^(\s*)listen \d+;", rf"\g<1>listen 127.0.0.1:{listen};", text, flags=re.M)
+    assert listens == 1, "deploy/nginx.conf should have one `listen PORT;`"
+    temp = "".join(f"    {kind}_temp_path {tmp / kind};\n"
+                   for kind in ("client_body", "proxy", "fastcgi", "uwsgi", "scgi"))
+    text = text.replace("http {\n", f"http {{\n    access_log {access_log or 'off'};\n{temp}", 1)
+    if workers is not None:
+        text = text.replace("worker_processes auto;", f"worker_processes {workers};")
+    if os.geteuid() == 0:  # workers would run as nobody and could not read the temp folder
+        text = "user root;\n" + text
+    return text
