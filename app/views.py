@@ -315,6 +315,7 @@ def trails_view(alpha: NDArray[np.complex128], beta: NDArray[np.complex128]) -> 
 
 _INT16_GAP = -32768
 _INT16_TOP = 32767
+_GAP = np.full((1, 2), np.nan)  # between two polylines in a packed array
 
 
 def packed(values: Any, dtype: str = "i2") -> Packed:
@@ -340,9 +341,6 @@ def packed_lines(lines: Iterable[Any], dtype: str = "i2") -> PackedLines:
         joined.append(np.asarray(line, dtype=float).reshape(-1, 2))
     xy = np.concatenate(joined) if joined else np.empty((0, 2))
     return PackedLines.model_construct(x=packed(xy[:, 0], dtype), y=packed(xy[:, 1], dtype))
-
-
-_GAP = np.full((1, 2), np.nan)
 
 
 def _base64(array: NDArray[Any]) -> str:

@@ -187,8 +187,10 @@ def polynomial_graph(geometry: Geometry, d1: float, d2: float, samples: int = 72
             zeros = [(float(a), 1) for a in np.sort(roots[real].real)]
             singular = [False] * len(zeros)
         else:
-            roots = polynomial_roots(coefficients)
-            solution = solution if solution is not None else solve(geometry, d1, d2)
+            if solution is not None:  # the roots were not needed above
+                roots = polynomial_roots(coefficients)
+            else:
+                solution = solve(geometry, d1, d2)
             zero_graph = solution.status == "self-motion"
             zeros, singular = ([], []) if zero_graph else _zeros_from_solution(solution, roots)
     else:
