@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import asyncio
-import socket
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -13,7 +12,6 @@ from urllib.parse import urlsplit
 import httpx
 import msgspec
 import pytest
-import uvicorn
 import viser
 import websockets
 import zstandard
@@ -25,6 +23,7 @@ from websockets.asyncio.client import ClientConnection, connect
 from app.scene import LEG_NODES, MechanismScene
 from app.viser_bridge import CLIENT_HTML, ViserBridge, client_page
 from kinematics.geometry import PRESETS
+from tests.app.test_ws import LiveServer
 
 ARTIFACTS = Path(__file__).resolve().parents[2] / "artifacts"
 SUBPROTOCOL = f"viser-v{viser.__version__}"
@@ -33,39 +32,12 @@ EMBED_PAGE = """<!doctype html><title>p1</title><link rel="icon" href="data:,"><
 <iframe src="/viser/?session=abc" style="width:900px;height:640px;border:0"></iframe></body>"""
 
 
-class LiveServer:
-    """A FastAPI app with the bridge's router, served by uvicorn on a free loopback port."""
-
-    def __init__(self, bridge: ViserBridge) -> None:
-        app = FastAPI()
-        app.include_router(bridge.router)
-        app.get("/embed")(lambda: HTMLResponse(EMBED_PAGE))  # how the lab page shows the view
-        self.sock = socket.socket()
-        self.sock.bind(("127.0.0.1", 0))
-        self.port = self.sock.getsockname()[1]
-        self.server = uvicorn.Server(uvicorn.Config(app, log_level="warning", lifespan="off"))
-        self.thread = threading.Thread(target=self._run, name="uvicorn-test", daemon=True)
-        self.thread.start()
-        deadline = time.monotonic() + 10
-        while not self.server.started:
-            assert time.monotonic() < deadline, "uvicorn did not start"
-            time.sleep(0.01)
-
-    def _run(self) -> None:
-        asyncio.run(self.server.serve(sockets=[self.sock]))
-
-    @property
-    def http(self) -> str:
-        return f"http://127.0.0.1:{self.port}"
-
-    @property
-    def ws(self) -> str:
-        return f"ws://127.0.0.1:{self.port}"
-
-    def stop(self) -> None:
-        self.server.should_exit = True
-        self.thread.join(timeout=10)
-        self.sock.close()
+def live_server(bridge: ViserBridge) -> LiveServer:
+    """A FastAPI app with the bridge's router (and the page that embeds the view), served for real."""
+    app = FastAPI()
+    app.include_router(bridge.router)
+    app.get("/embed")(lambda: HTMLResponse(EMBED_PAGE))  # how the lab page shows the view
+    return LiveServer(app, start_within=10, lifespan="off")
 
 
 @pytest.fixture(scope="module")
@@ -78,7 +50,7 @@ def bridge() -> Iterator[ViserBridge]:
 
 @pytest.fixture(scope="module")
 def live(bridge: ViserBridge) -> Iterator[LiveServer]:
-    server = LiveServer(bridge)
+    server = live_server(bridge)
     yield server
     server.stop()
 
@@ -162,8 +134,8 @@ def test_websocket_relay_maps_sessions_to_their_own_scenes(live: LiveServer, bri
     async def scenario() -> None:
         # The path form is what the browser uses; the query form is for explicit clients.
         async with (
-            connect(f"{live.ws}/viser/s/abc", subprotocols=[SUBPROTOCOL]) as ws_a,
-            connect(f"{live.ws}/viser?session=def", subprotocols=[SUBPROTOCOL]) as ws_b,
+            connect(f"{live.ws_root}/viser/s/abc", subprotocols=[SUBPROTOCOL]) as ws_a,
+            connect(f"{live.ws_root}/viser?session=def", subprotocols=[SUBPROTOCOL]) as ws_b,
         ):
             assert ws_a.subprotocol == SUBPROTOCOL
             # viser replays its state at once, ending with the replay marker.
@@ -205,7 +177,7 @@ def test_websocket_relay_maps_sessions_to_their_own_scenes(live: LiveServer, bri
 
 def test_viser_closing_closes_the_browser_side(live: LiveServer, bridge: ViserBridge) -> None:
     async def scenario() -> None:
-        async with connect(f"{live.ws}/viser/s/xyz", subprotocols=[SUBPROTOCOL]) as ws:
+        async with connect(f"{live.ws_root}/viser/s/xyz", subprotocols=[SUBPROTOCOL]) as ws:
             await ws.send(encode(CAMERA))
             await wait_for(lambda: bridge.scene_for("xyz") is not None)
             assert bridge._server is not None
@@ -228,7 +200,7 @@ def test_websocket_refuses_missing_bad_or_foreign_sessions(
 ) -> None:
     async def scenario() -> None:
         with pytest.raises(websockets.exceptions.InvalidStatus) as refused:
-            async with connect(live.ws + path, subprotocols=[SUBPROTOCOL], additional_headers=headers):
+            async with connect(live.ws_root + path, subprotocols=[SUBPROTOCOL], additional_headers=headers):
                 pass
         assert refused.value.response.status_code in {403, 404}
 

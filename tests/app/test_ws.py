@@ -36,24 +36,30 @@ SLOW_SECONDS = 1.5
 class LiveServer:
     """The real app served by uvicorn on a free loopback port, in a thread."""
 
-    def __init__(self, app: FastAPI) -> None:
+    def __init__(self, app: FastAPI, start_within: float = 20, **config: Any) -> None:
+        """``config``: more ``uvicorn.Config`` options (``lifespan="off"`` for a bare router)."""
         self.app = app
         self.sock = socket.socket()
         self.sock.bind(("127.0.0.1", 0))
         self.port = self.sock.getsockname()[1]
-        config = uvicorn.Config(app, log_level="warning", ws_max_size=64 * 1024)
-        self.server = uvicorn.Server(config)
+        options = {"log_level": "warning", "ws_max_size": 64 * 1024, **config}
+        self.server = uvicorn.Server(uvicorn.Config(app, **options))
         self.thread = threading.Thread(target=lambda: asyncio.run(self.server.serve(sockets=[self.sock])),
                                        name="uvicorn-test", daemon=True)
         self.thread.start()
-        deadline = time.monotonic() + 20
+        deadline = time.monotonic() + start_within
         while not self.server.started:
             assert time.monotonic() < deadline, "uvicorn did not start"
             time.sleep(0.01)
 
     @property
+    def ws_root(self) -> str:
+        return f"ws://127.0.0.1:{self.port}"
+
+    @property
     def ws(self) -> str:
-        return f"ws://127.0.0.1:{self.port}/ws"
+        """The lab's websocket."""
+        return f"{self.ws_root}/ws"
 
     @property
     def http(self) -> str:
