@@ -2,8 +2,8 @@
 
 Why worker processes: a frame is ~5 ms of numpy on small arrays, which holds the GIL, so threads
 alone keep one core busy however many students there are. The stateless part of a frame (solve,
-constraint curves, polynomial graph, their views) and the singular locus run in a
-``ProcessPoolExecutor``; only the tracker (0.2 ms, stateful per student) and the wording stay with
+constraint curves, polynomial graph, their views) and the singular locus run in worker processes
+(:class:`WorkerPool`); only the tracker (0.2 ms, stateful per student) and the wording stay with
 the session. A student's heavy locus recompute occupies one worker; the others go on.
 
 Workers are spawned (forking a process that runs threads is unsafe), so a script that builds the
@@ -16,13 +16,16 @@ from __future__ import annotations
 import logging
 import multiprocessing
 import os
+import queue
+import signal
 import threading
 import time
 from collections.abc import Callable, Hashable
-from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures import Future
 from concurrent.futures import TimeoutError as FutureTimeout
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
+from multiprocessing.connection import Connection
 from typing import Any, TypeVar
 
 from app import views
@@ -146,60 +149,144 @@ def _exit_with_parent(parent: int, period: float = 1.0) -> None:
     os._exit(0)
 
 
+_READY = "ready"
+#: How long a new worker may take to start (spawn, imports, warm caches) before it counts as broken.
+START_SECONDS = 60.0
+
+
+def _serve(connection: Connection) -> None:
+    """A worker process: warm up, say so, then answer ``(function, args)`` calls with
+    ``(True, result)`` or ``(False, exception)`` until the server closes the pipe."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the server's to handle: it closes the pipe
+    _warm()
+    connection.send(_READY)
+    while True:
+        try:
+            function, args = connection.recv()
+        except (EOFError, OSError):
+            return
+        try:
+            reply: tuple[bool, Any] = (True, function(*args))
+        except Exception as error:
+            reply = (False, error)
+        try:
+            connection.send(reply)
+        except Exception as error:  # a result or an exception that does not pickle
+            connection.send((False, RuntimeError(f"{type(error).__name__}: {error}")))
+
+
+class _Worker:
+    """One spawned worker process and the pipe to it; used by one thread at a time."""
+
+    def __init__(self, context: Any) -> None:
+        self.connection, child = context.Pipe()
+        self.process = context.Process(target=_serve, args=(child,), name="upslab-worker", daemon=True)
+        self.process.start()
+        child.close()
+        self._ready = False
+
+    def wait_ready(self) -> None:
+        """Block until the worker has started (raises ``EOFError`` if it died on the way)."""
+        if not self._ready:
+            if not self.connection.poll(START_SECONDS):
+                raise EOFError(f"the worker did not start within {START_SECONDS:g} s")
+            self.connection.recv()
+            self._ready = True
+
+    def call(self, function: Callable[..., Any], args: tuple[Any, ...], budget: float | None
+             ) -> tuple[bool, Any]:
+        """``(ok, result or exception)``; ``FutureTimeout`` past ``budget``, ``EOFError``/``OSError``
+        if the process died."""
+        self.wait_ready()
+        self.connection.send((function, args))
+        if not self.connection.poll(budget):
+            raise FutureTimeout
+        return self.connection.recv()
+
+    def stop(self, kill: bool = False) -> None:
+        if kill:
+            self.process.kill()
+        self.connection.close()  # an idle worker reads EOF and leaves
+        self.process.join(2)
+        if self.process.is_alive():
+            self.process.kill()
+            self.process.join(1)
+
+
 class WorkerPool:
     """``processes`` spawned workers (not forked: the app has threads), started on first use.
 
-    Each call waits at most ``budget`` seconds (:class:`ComputationTimeout`). A worker past its
-    budget may be stuck for good, so the pool is then replaced: its processes are killed, and
-    the calls of other students that were in flight on it are retried once on the new pool.
+    A call checks out an idle worker, sends it the call down its pipe and reads the answer, all on
+    the calling thread: no queue-feeder or result thread between the compute thread and the worker
+    (``ProcessPoolExecutor`` has both, and their hand-offs cost the server process about as much
+    CPU as the frame's own work in it). Each call may run for ``budget`` seconds
+    (:class:`ComputationTimeout`); a worker past its budget may be stuck for good, so it is killed and
+    replaced, and the other workers go on untouched.
     """
 
     def __init__(self, processes: int, budget: float | None = None) -> None:
         self.processes = processes
         self.budget = budget
+        self._context = multiprocessing.get_context("spawn")
         self._lock = threading.Lock()
-        self._pool: ProcessPoolExecutor | None = None
-        self.recycled = 0  # pools replaced after a timeout
+        self._idle: queue.SimpleQueue[_Worker | None] = queue.SimpleQueue()
+        self._workers: set[_Worker] = set()
+        self._started = self._closed = False
+        self.recycled = 0  # workers replaced after a timeout or a death
 
-    def _executor(self) -> ProcessPoolExecutor:
+    def _ensure_started(self) -> None:
         with self._lock:
-            if self._pool is None:
-                spawn = multiprocessing.get_context("spawn")
-                self._pool = ProcessPoolExecutor(self.processes, mp_context=spawn, initializer=_warm)
-            return self._pool
+            if self._started or self._closed:
+                return
+            self._started = True
+            for _ in range(self.processes):
+                self._spawn()
+
+    def _spawn(self) -> None:  # with self._lock held
+        worker = _Worker(self._context)
+        self._workers.add(worker)
+        self._idle.put(worker)
+
+    def _checkout(self) -> _Worker:
+        worker = self._idle.get()
+        if worker is None:  # closed: pass the news on to the next waiting thread
+            self._idle.put(None)
+            raise BrokenProcessPool("the worker pool is closed")
+        return worker
+
+    def _replace(self, worker: _Worker) -> None:
+        """Kill ``worker`` (a runaway computation cannot be cancelled otherwise) and spawn another."""
+        worker.stop(kill=True)
+        with self._lock:
+            self._workers.discard(worker)
+            self.recycled += 1
+            if not self._closed:
+                self._spawn()
 
     def _call(self, function: Callable[..., T], *args: Any) -> T:
+        self._ensure_started()
         for attempt in (1, 2):
-            pool = self._executor()
+            worker = self._checkout()
             try:
-                future = pool.submit(function, *args)
-            except BrokenProcessPool:
-                self._recycle(pool)
-                continue
-            try:
-                return future.result(timeout=self.budget)
+                ok, value = worker.call(function, args, self.budget)
             except FutureTimeout:
-                future.cancel()
-                log.warning("a computation exceeded its budget of %gs; replacing the worker processes",
+                log.warning("a computation exceeded its budget of %gs; replacing its worker process",
                             self.budget)
-                self._recycle(pool)
+                self._replace(worker)
                 raise ComputationTimeout(float(self.budget or 0)) from None
-            except BrokenProcessPool:
+            except (EOFError, OSError):  # the worker died (killed, crashed): once more on another
+                self._replace(worker)
                 if attempt == 2:
-                    raise
-                self._recycle(pool)  # killed for another student's runaway computation: once more
-        raise BrokenProcessPool("the worker processes keep failing")
-
-    def _recycle(self, pool: ProcessPoolExecutor) -> None:
-        """Kill ``pool``'s processes (a runaway computation cannot be cancelled otherwise)."""
-        with self._lock:
-            if self._pool is not pool:
-                return  # another thread replaced it already
-            self._pool = None
-            self.recycled += 1
-        for process in list((getattr(pool, "_processes", None) or {}).values()):
-            process.kill()
-        pool.shutdown(wait=False, cancel_futures=True)
+                    raise BrokenProcessPool("the worker processes keep failing") from None
+                continue
+            except BaseException:  # e.g. arguments that do not pickle: the worker is fine
+                self._idle.put(worker)
+                raise
+            self._idle.put(worker)
+            if ok:
+                return value
+            raise value
+        raise AssertionError("unreachable")
 
     def point(self, geometry: Geometry, d1: float, d2: float) -> PointViews:
         return self._call(point_views, geometry, d1, d2)
@@ -208,16 +295,25 @@ class WorkerPool:
         return self._call(locus_view, geometry)
 
     def start(self) -> None:
-        """Spawn the workers now (they import numpy and warm up: about a second)."""
-        pool = self._executor()
-        for future in [pool.submit(_warm) for _ in range(self.processes)]:
-            future.result()
+        """Spawn the workers now and wait until each has started (imports and warm-up: a second)."""
+        self._ensure_started()
+        workers = [self._checkout() for _ in range(self.processes)]
+        try:
+            for worker in workers:
+                worker.wait_ready()
+        except (EOFError, OSError) as error:
+            raise BrokenProcessPool(f"a worker process failed to start: {error}") from None
+        finally:
+            for worker in workers:
+                self._idle.put(worker)
 
     def close(self) -> None:
         with self._lock:
-            pool, self._pool = self._pool, None
-        if pool is not None:
-            pool.shutdown(wait=True, cancel_futures=True)
+            self._closed = True
+            workers, self._workers = list(self._workers), set()
+        self._idle.put(None)  # wakes a thread waiting for a worker; it wakes the next
+        for worker in workers:
+            worker.stop()
 
 
 def pooled_engine(pool: WorkerPool, locus_cache_size: int = 64) -> Engine:

@@ -75,7 +75,9 @@ def percentile_ms(values: list[float], q: float) -> float:
 
 def work_per_update(steps: int) -> None:
     geometry = preset("paper-default")
-    path = drag(steps)
+    # Two drags that share no (d1, d2) value, each without repeats (an off-axis phase: a circle through
+    # angle 0 repeats d1 at -a and a), so that no stage is served from the constraint curves' cache.
+    path = drag(steps, phase=0.1)
     stages: dict[str, list[float]] = {"solve": [], "track": [], "curves": [], "polynomial": []}
     tracker = Tracker(geometry)
     tracker.update(0.314, 0.242)
@@ -96,7 +98,7 @@ def work_per_update(steps: int) -> None:
     sent = Sent()
     session.frame(sent)  # the first, full frame (singular locus included)
     wall, cpu, sizes = [], [], []
-    for d in path:
+    for d in drag(steps, radius=0.0035, phase=0.2):
         w0, c0 = time.perf_counter(), time.thread_time()
         session.apply(SetLengths(d=d))
         reply = session.frame(sent)
