@@ -150,6 +150,8 @@ def _exit_with_parent(parent: int, period: float = 1.0) -> None:
 
 
 _READY = "ready"
+#: Read by the BLAS libraries when a worker starts (spawned workers inherit the environment).
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 #: How long a new worker may take to start (spawn, imports, warm caches) before it counts as broken.
 START_SECONDS = 60.0
 
@@ -239,6 +241,9 @@ class WorkerPool:
             if self._started or self._closed:
                 return
             self._started = True
+            # One BLAS thread per worker: the pool is the parallelism (an administrator's setting wins).
+            for variable in BLAS_THREAD_VARIABLES:
+                os.environ.setdefault(variable, "1")
             for _ in range(self.processes):
                 self._spawn()
 

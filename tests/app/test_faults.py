@@ -11,6 +11,7 @@ from __future__ import annotations
 import asyncio
 import gc
 import json
+import os
 import statistics
 import threading
 import time
@@ -441,6 +442,17 @@ def test_the_worker_pool_kills_a_runaway_computation_and_goes_on() -> None:
         assert time.monotonic() - started < 2 and pool.recycled == 1
         pool.start()  # the next call would spawn the new pool (a second or so: more than this budget)
         assert pool._call(abs, -3) == 3  # a fresh pool: the runaway process is gone
+    finally:
+        pool.close()
+
+
+def test_worker_processes_run_one_blas_thread_each() -> None:
+    pool = WorkerPool(1)
+    try:
+        assert pool._call(os.getenv, "OPENBLAS_NUM_THREADS") == os.environ["OPENBLAS_NUM_THREADS"]
+        assert int(os.environ["OPENBLAS_NUM_THREADS"]) >= 1  # "1" unless the administrator chose
+        # Its OS threads: the main one and the parent watch, no BLAS thread pool beside them.
+        assert len(pool._call(os.listdir, "/proc/self/task")) == 2
     finally:
         pool.close()
 
