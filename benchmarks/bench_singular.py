@@ -4,11 +4,14 @@ Run ``python benchmarks/bench_singular.py``. The naive baseline evaluates det J 
 1500 x 1500 grid of [-pi, pi]^2 (``model.det_jacobian``), contours it by marching squares into
 unconnected segments (linear interpolation on the cell edges), maps the points through
 ``model.leg_lengths`` and estimates cusps where the naive cusp scalar r_1 x grad(det J) (row 1 of J
-only) changes sign along a segment. Accuracy is measured against the Newton-refined cusps.
+only) changes sign along a segment. Accuracy is measured against the Newton-refined cusps. Last,
+the median time per frame of a classroom drag (a2[1] from -0.12 to -0.08, a new geometry each frame).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import os
 import statistics
 import sys
 import time
@@ -23,6 +26,9 @@ from kinematics.singular import DetField, cusp_residual, refine_cusps, singular_
 
 NAIVE_GRID = 1500
 MATCH = 1e-3  # a naive cusp estimate farther than this (in d) from every refined cusp is false
+# A student dragging a design parameter: a2[1] from -0.12 to -0.08, a new geometry per frame.
+DRAG = np.linspace(-0.12, -0.08, 101)
+DRAG_TARGET = 5e-3
 
 
 def relative_det(geometry, points: np.ndarray) -> np.ndarray:
@@ -100,10 +106,22 @@ def timed(function, repeat: int) -> tuple[float, object]:
     return statistics.median(times), result
 
 
+def drag_median(geometry) -> float:
+    """Median time of ``singular_locus`` per frame of the a2[1] drag (each frame a new geometry)."""
+    times = []
+    for y in DRAG:
+        frame = dataclasses.replace(geometry, a2=(geometry.a2[0], float(y), geometry.a2[2]))
+        start = time.perf_counter()
+        singular_locus(frame)
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
 def main() -> None:
     geometry = preset("paper-default")
     singular_locus(geometry)  # warm up caches (trig forms)
     fast_time, locus = timed(lambda: singular_locus(geometry), 31)
+    drag_time = drag_median(geometry)
     naive_time, base = timed(lambda: naive(geometry), 3)
     # Reference cusps, independent of singular_locus: Newton on the cusp system from the naive
     # estimates, keeping those that converge nearby (the false estimates do not).
@@ -144,6 +162,10 @@ def main() -> None:
         print(f"{name:{width}}  {fast:>16}  {slow:>12}")
     print(f"speed-up: {naive_time / fast_time:.0f}x (target: singular_locus <= 100 ms: "
           f"{'met' if fast_time <= 0.1 else 'NOT met'})")
+    verdict = "met" if drag_time <= DRAG_TARGET else "NOT met"
+    print(f"a2[1] drag {DRAG[0]:g} .. {DRAG[-1]:g} ({len(DRAG)} geometries): median {drag_time * 1e3:.1f} ms "
+          f"per frame (target on a quiet machine <= {DRAG_TARGET * 1e3:.0f} ms: {verdict}; "
+          f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores)")
 
 
 if __name__ == "__main__":

@@ -33,6 +33,15 @@ Method, vectorized except where noted (numpy only; det J is exact, see ``kinemat
    geometries of section 4.2) are reported as ``isolated_points`` with their preimage curves in
    ``isolated_configurations``, not as curves.
 
+Cost: a few milliseconds for the paper's geometries, most of it numpy's per-call overhead on arrays of
+a few hundred points. So every stage asks ``DetField.evaluate`` for all it needs at a point set in
+one call (det J along a grid edge is a trigonometric polynomial whose coefficients are computed
+once), Newton loops run over all points at once and stop as soon as every point has converged
+(the critical-point search, nominally a fixed count, once its steps are rounding noise), each
+projection starts from the cubic through the segment's ends and tangents (one Newton step fewer),
+refinement keeps what it measured at each point (``_sample``) rather than evaluating again, and
+rows of point data are gathered with ``np.take``.
+
 Limitation of any grid seed: a component of det J = 0 that never crosses a grid line visibly (thinner
 than a cell everywhere, about 2 pi / ``grid``) can still be missed. Small *images* (a diamond 1e-3
 wide) are fine: their preimages are long.
@@ -47,7 +56,17 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from kinematics.cusps import DetField, ScalarDet, cusp_residual, refine_cusps, trig_basis
+from kinematics.cusps import (
+    GRADIENT,
+    HESSIAN,
+    LENGTHS2,
+    ROWS,
+    DetField,
+    ScalarDet,
+    cusp_residual,
+    refine_cusps,
+    trig_bases,
+)
 from kinematics.geometry import Geometry
 
 __all__ = ["DetField", "SingularLocus", "cusp_residual", "refine_cusps", "singular_locus", "wrap_pieces"]
@@ -108,7 +127,14 @@ class SingularLocus:
 
 
 def _wrap(x: Array) -> Array:
+    """Angles into [-pi, pi)."""
     return (x + np.pi) % TWO_PI - np.pi
+
+
+def _nearest(x: Array) -> Array:
+    """Differences of angles as their representatives nearest zero (exact where already small;
+    cheaper than ``_wrap``)."""
+    return x - TWO_PI * np.rint(x / TWO_PI)
 
 
 def wrap_pieces(det: DetField, curve: Array) -> list[Array]:
@@ -148,46 +174,54 @@ def wrap_pieces(det: DetField, curve: Array) -> list[Array]:
     return [piece for piece in pieces if len(piece) > 1]
 
 
-def _edge_root(det: DetField, start: Array, axis: int, h: float, v0: Array, v1: Array) -> Array:
-    """The zero of det J on each grid edge from ``start`` along ``axis`` (length h, values v0, v1 of
-    opposite signs at its ends): Newton from the linear interpolant, safeguarded by bisection so it
-    never leaves the bracket."""
-    lo = start[:, axis].copy()
+_EPS = float(np.finfo(float).eps)
+
+
+def _edge_roots(lines: Array, low: Array, h: float, v0: Array, v1: Array) -> Array:
+    """The zero of det J on grid edges: Newton from the linear interpolant, safeguarded by
+    bisection so it never leaves the bracket. Edge k runs from ``low[k]`` (the free angle) over a
+    length h, det J has the values v0, v1 of opposite signs at its ends and the coefficients
+    ``lines[:, :, k]`` (``DetField.line`` of det J and its derivative) along it."""
+    lo = low
     hi = lo + h
     positive_low = v0 > 0
     x = lo + h * v0 / (v0 - v1)
-    point = start.copy()
-    for _ in range(50):
-        point[:, axis] = x
-        d, da, db = det.det_grad(point[:, 0], point[:, 1])
-        above = (d > 0) == positive_low  # det J has the sign of the low end: the root is above x
-        lo = np.where(above, x, lo)
-        hi = np.where(above | (d == 0), hi, x)
-        slope = da if axis == 0 else db
-        with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for _ in range(50):
+            d, slope = DetField.on_line(lines, x)
+            above = (d > 0) == positive_low  # det J has the sign of the low end: the root is above x
+            lo = np.where(above, x, lo)
+            hi = np.where(above | (d == 0), hi, x)
             newton = x - d / slope
-        inside = np.isfinite(newton) & (newton >= lo) & (newton <= hi)
-        moved = np.where(inside, newton, (lo + hi) / 2)
-        done = np.abs(moved - x) <= 4 * np.finfo(float).eps * (1 + np.abs(x))
-        x = moved
-        if done.all():
-            break
+            inside = np.isfinite(newton) & (newton >= lo) & (newton <= hi)
+            moved = np.where(inside, newton, (lo + hi) / 2)
+            done = np.abs(moved - x) <= 4 * _EPS * (1 + np.abs(x))
+            x = moved
+            if done.all():
+                break
     return x
 
 
-def _critical_newton(det: DetField, point: Array, h: float, iterations: int
-                     ) -> tuple[Array, tuple[Array, Array], tuple[Array, Array, Array]]:
-    """Newton on grad det J = 0 from ``point`` (steps clipped to h), with the gradient and Hessian
-    at the result: the critical points of det J (saddles, extrema) near the starting points."""
+_SECOND_ORDER = GRADIENT + HESSIAN
+# Newton steps this small (radians) are rounding noise: the iterates only wander by a few ulps.
+_ROUNDING_STEP = 1e-14
+
+
+def _critical_newton(det: DetField, point: Array, h: float, iterations: int) -> tuple[Array, Array]:
+    """Newton on grad det J = 0 from ``point`` (steps clipped to h), with det J, its gradient and
+    its Hessian at the result (rows of ``_SECOND_ORDER``): the critical points of det J (saddles,
+    extrema) near the starting points. At most ``iterations`` steps, fewer once every point has
+    converged to rounding."""
+    point = point.T.copy()  # (2, n): alpha, beta
     for _ in range(iterations):
-        _, da, db = det.det_grad(point[:, 0], point[:, 1])
-        daa, dab, dbb = det.det_hessian(point[:, 0], point[:, 1])
-        jacobian = daa * dbb - dab * dab
+        _, da, db, daa, dab, dbb = det.evaluate(point[0], point[1], _SECOND_ORDER)
         with np.errstate(divide="ignore", invalid="ignore"):
-            step = np.stack([(dbb * da - dab * db) / jacobian, (daa * db - dab * da) / jacobian], axis=-1)
-        point = point - np.where(np.isfinite(step), np.clip(step, -h, h), 0.0)
-    _, da, db = det.det_grad(point[:, 0], point[:, 1])
-    return point, (da, db), det.det_hessian(point[:, 0], point[:, 1])
+            step = np.array([dbb * da - dab * db, daa * db - dab * da]) / (daa * dbb - dab * dab)
+        step = np.where(np.isfinite(step), np.clip(step, -h, h), 0.0)
+        point -= step
+        if np.abs(step).max(initial=0.0) <= _ROUNDING_STEP:
+            break
+    return point.T, det.evaluate(point[0], point[1], _SECOND_ORDER)
 
 
 def _saddle_value(det: DetField, alpha: Array, beta: Array, h: float) -> Array:
@@ -195,13 +229,11 @@ def _saddle_value(det: DetField, alpha: Array, beta: Array, h: float) -> Array:
     point of det J inside the cell (Newton on grad det J = 0 from the centre), or at the centre when
     there is none. The exact counterpart of the asymptotic decider: right even when the neck between
     the two branches is much narrower than the cell."""
-    point = np.stack([alpha, beta], axis=-1)
-    centre = point.copy()
-    point, (da, db), (daa, dab, dbb) = _critical_newton(det, point, h, 8)
+    centre = np.stack([alpha, beta], axis=-1)
+    point, (d, da, db, daa, dab, dbb) = _critical_newton(det, centre, h, 8)
     saddle = ((daa * dbb - dab * dab) < 0) & (np.abs(point - centre).max(axis=1) <= h / 2) & (
         np.hypot(da, db) <= 1e-9 * (np.abs(daa) + np.abs(dab) + np.abs(dbb)) * h)
-    where = np.where(saddle[:, None], point, centre)
-    return det.det(where[:, 0], where[:, 1])
+    return np.where(saddle, d, det.det(alpha, beta))
 
 
 def _grid_graph(det: DetField, n: int) -> tuple[Array, NDArray[np.intp], float]:
@@ -209,48 +241,67 @@ def _grid_graph(det: DetField, n: int) -> tuple[Array, NDArray[np.intp], float]:
     h = TWO_PI / n
     alpha = -np.pi + (np.arange(n) + _OFFSETS[0]) * h
     beta = -np.pi + (np.arange(n) + _OFFSETS[1]) * h
-    values = trig_basis(alpha) @ det.matrix @ trig_basis(beta).T
+    values = trig_bases(alpha)[0] @ det.matrix @ trig_bases(beta)[0].T
     scale = float(np.abs(values).max())
     positive = values > 0
-    across_alpha = positive != np.roll(positive, -1, axis=0)  # edge (i, j)-(i+1, j)
-    across_beta = positive != np.roll(positive, -1, axis=1)  # edge (i, j)-(i, j+1)
+    after = (np.arange(n) + 1) % n  # the next node, periodically
+    across_alpha = positive != positive[after]  # edge (i, j)-(i+1, j)
+    across_beta = positive != positive[:, after]  # edge (i, j)-(i, j+1)
     ids_alpha = np.full((n, n), -1, dtype=np.intp)
     ids_beta = np.full((n, n), -1, dtype=np.intp)
-    count_alpha = int(across_alpha.sum())
-    ids_alpha[across_alpha] = np.arange(count_alpha)
-    ids_beta[across_beta] = count_alpha + np.arange(int(across_beta.sum()))
-    points = []
-    for axis, mask in ((0, across_alpha), (1, across_beta)):
-        i, j = np.nonzero(mask)
-        v0 = values[i, j]
-        v1 = values[(i + 1) % n, j] if axis == 0 else values[i, (j + 1) % n]
-        point = np.stack([alpha[i], beta[j]], axis=-1)
-        point[:, axis] = _edge_root(det, point, axis, h, v0, v1)
-        points.append(point)
-    vertices = np.vstack(points)
-    bottom, left = ids_alpha, ids_beta
-    right = np.roll(ids_beta, -1, axis=0)
-    top = np.roll(ids_alpha, -1, axis=1)
-    edges = np.stack([bottom, right, top, left], axis=-1)
-    count = (edges >= 0).sum(axis=-1)
-    pairs = [np.sort(edges[count == 2], axis=-1)[:, 2:]]
+    ia, ja = np.nonzero(across_alpha)
+    ib, jb = np.nonzero(across_beta)
+    ids_alpha[ia, ja] = np.arange(len(ia))
+    ids_beta[ib, jb] = len(ia) + np.arange(len(ib))
+    # Every crossing polished at once: alpha free on the first edges, beta on the others.
+    lines = np.concatenate([det.line(beta[ja], 0, ("det", "det_a")),
+                            det.line(alpha[ib], 1, ("det", "det_b"))], axis=2)
+    roots = _edge_roots(lines, np.concatenate([alpha[ia], beta[jb]]), h,
+                        np.concatenate([values[ia, ja], values[ib, jb]]),
+                        np.concatenate([values[after[ia], ja], values[ib, after[jb]]]))
+    vertices = np.empty((len(roots), 2))
+    vertices[:, 0] = np.concatenate([roots[:len(ia)], alpha[ib]])
+    vertices[:, 1] = np.concatenate([beta[ja], roots[len(ia):]])
+    # Cell (i, j): edges bottom (i, j)-(i+1, j), right (i+1, j)-(i+1, j+1), top, left.
+    count = (across_alpha.view(np.int8) + across_beta[after].view(np.int8)
+             + across_alpha[:, after].view(np.int8) + across_beta.view(np.int8))
+
+    def cell_edges(i: NDArray[np.intp], j: NDArray[np.intp]) -> list[NDArray[np.intp]]:
+        """The crossing ids of the four edges (bottom, right, top, left) of cells (i, j), -1 where
+        an edge has none."""
+        return [ids_alpha[i, j], ids_beta[after[i], j], ids_alpha[i, after[j]], ids_beta[i, j]]
+
+    # A cell crossed twice joins its two crossings: the larger id and the other (the sum of the
+    # four is theirs minus 2), in increasing order.
+    e0, e1, e2, e3 = cell_edges(*np.nonzero(count == 2))
+    high = np.maximum(np.maximum(e0, e1), np.maximum(e2, e3))
+    pairs = [np.stack([e0 + e1 + e2 + e3 + 2 - high, high], axis=-1)]
     i, j = np.nonzero(count == 4)
     if len(i):
         centre = _saddle_value(det, alpha[i] + h / 2, beta[j] + h / 2, h) > 0
         cut_odd = centre == positive[i, j]  # corners 1 and 3 are cut off
-        e = edges[i, j]
+        e = np.stack(cell_edges(i, j), axis=-1)
         pairs.append(np.where(cut_odd[:, None], e[:, [0, 1]], e[:, [3, 0]]))
         pairs.append(np.where(cut_odd[:, None], e[:, [2, 3]], e[:, [1, 2]]))
     return vertices, np.vstack(pairs), scale
 
 
-def _distinct(points: Array, tolerance: float) -> Array:
-    """The points (wrapped) with those closer than ``tolerance`` (max-norm, on the torus) to an
-    earlier one dropped."""
+def _distinct(points: Array, tolerance: float) -> NDArray[np.intp]:
+    """Indices of the points left when those closer than ``tolerance`` (max-norm, on the torus) to
+    an earlier one are dropped."""
     if len(points) < 2:
-        return points.reshape(-1, 2)
-    close = np.abs(_wrap(points[:, None, :] - points[None, :, :])).max(axis=-1) <= tolerance
-    return points[~np.triu(close, 1).any(axis=0)]
+        return np.arange(len(points))
+    order = np.arange(len(points))
+    close = _close(points, tolerance) & (order[:, None] < order)
+    return np.flatnonzero(~close.any(axis=0))
+
+
+def _close(points: Array, tolerance: float) -> NDArray[np.bool_]:
+    """Which pairs of the points lie within ``tolerance`` of each other (max-norm, on the torus):
+    an (n, n) matrix, computed per angle (broadcasts over a last axis of length 2 are slow)."""
+    alpha, beta = points[:, 0], points[:, 1]
+    return ((np.abs(_nearest(alpha[:, None] - alpha)) <= tolerance)
+            & (np.abs(_nearest(beta[:, None] - beta)) <= tolerance))
 
 
 def _critical_points(det: DetField, n: int) -> tuple[Array, Array, Array, Array]:
@@ -259,21 +310,24 @@ def _critical_points(det: DetField, n: int) -> tuple[Array, Array, Array, Array]
     eigenvectors (columns), per point."""
     h = TWO_PI / n
     nodes = -np.pi + (np.arange(n) + 0.5) * h
-    u, u1 = trig_basis(nodes), trig_basis(nodes, 1)
+    u, u1 = trig_bases(nodes, 2)
+    after = (np.arange(n) + 1) % n  # the next node, periodically
     cells = np.ones((n, n), dtype=bool)
     for grid in (u1 @ det.matrix @ u.T, u @ det.matrix @ u1.T):
-        corners = np.stack([grid, np.roll(grid, -1, 0), np.roll(grid, -1, 1),
-                            np.roll(np.roll(grid, -1, 0), -1, 1)])
-        cells &= (corners > 0).any(axis=0) & (corners < 0).any(axis=0)
+        for sign in (grid > 0, grid < 0):  # some corner of the cell has this sign
+            sign = sign | sign[after]
+            cells &= sign | sign[:, after]
     i, j = np.nonzero(cells)
     point = np.stack([nodes[i], nodes[j]], axis=-1) + h / 2
-    point, (da, db), (daa, dab, dbb) = _critical_newton(det, point, h, 12)
+    point, (d, da, db, daa, dab, dbb) = _critical_newton(det, point, h, 12)
     size = np.abs(daa) + np.abs(dab) + np.abs(dbb)
-    point = _distinct(_wrap(point[np.hypot(da, db) <= 1e-10 * size * h]), 1e-7)
-    daa, dab, dbb = det.det_hessian(point[:, 0], point[:, 1])
-    hessian = np.stack([np.stack([daa, dab], -1), np.stack([dab, dbb], -1)], -2)
+    found = np.flatnonzero(np.hypot(da, db) <= 1e-10 * size * h)
+    found = found[_distinct(point[found], 1e-7)]
+    hessian = np.empty((len(found), 2, 2))
+    hessian[:, 0, 0], hessian[:, 0, 1], hessian[:, 1, 0], hessian[:, 1, 1] = (
+        daa[found], dab[found], dab[found], dbb[found])
     values, vectors = np.linalg.eigh(hessian)
-    return point, det.det(point[:, 0], point[:, 1]), values, vectors
+    return _wrap(point[found]), d[found], values, vectors
 
 
 class _Graph:
@@ -287,15 +341,14 @@ class _Graph:
     def cut(self, centre: Array, radius: float) -> tuple[NDArray[np.intp], NDArray[np.bool_]]:
         """Remove the vertices within ``radius`` of ``centre`` and the edges passing that close;
         return the vertices left with one edge (the cut ends) and the edge mask kept (not applied)."""
-        relative = _wrap(self.vertices - centre)
+        relative = _nearest(self.vertices - centre)
         inside = np.hypot(*relative.T) < radius
         p = relative[self.pairs[:, 0]]
-        q = p + _wrap(self.vertices[self.pairs[:, 1]] - self.vertices[self.pairs[:, 0]])
+        q = p + _nearest(self.vertices[self.pairs[:, 1]] - self.vertices[self.pairs[:, 0]])
         chord = q - p
-        t = np.clip(-np.einsum("ij,ij->i", p, chord) / np.maximum(np.einsum("ij,ij->i", chord, chord),
-                                                                  1e-300), 0.0, 1.0)
+        t = np.clip(-_dot(p, chord) / np.maximum(_dot(chord, chord), 1e-300), 0.0, 1.0)
         near = np.hypot(*(p + t[:, None] * chord).T) < radius
-        keep = ~(near | inside[self.pairs].any(axis=1))
+        keep = ~(near | inside[self.pairs[:, 0]] | inside[self.pairs[:, 1]])
         degree = np.bincount(self.pairs[keep].ravel(), minlength=len(self.vertices))
         return np.flatnonzero((degree == 1) & self.alive), keep
 
@@ -365,16 +418,18 @@ def _repair(det: DetField, vertices: Array, pairs: NDArray[np.intp],
     h = TWO_PI / n
     points, values, eigenvalues, eigenvectors = _critical_points(det, n)
     graph = _Graph(vertices, pairs)
-    for point, value, lam, vec in zip(points, values, eigenvalues, eigenvectors, strict=True):
+    # The tests on plain floats: most critical points need no repair.
+    for k, (value, (low, high)) in enumerate(zip(values.tolist(), eigenvalues.tolist(), strict=True)):
         if value == 0.0:
             continue
-        if lam[0] < 0 < lam[1]:  # a saddle: lam[0] along vec[:, 0]
+        point, lam, vec = points[k], eigenvalues[k], eigenvectors[k]
+        if low < 0 < high:  # a saddle: lam[0] along vec[:, 0]
             across = 0 if value > 0 else 1  # the branch vertices lie along this eigenvector
-            radius = np.sqrt(2 * abs(value) / abs(lam[across]))
+            radius = math.sqrt(2 * abs(value) / abs((low, high)[across]))
             if radius >= h:
                 continue
             ends, keep = graph.cut(point, 1.5 * h)
-            relative = _wrap(graph.vertices[ends] - point)
+            relative = _nearest(graph.vertices[ends] - point)
             side = np.sign(relative @ vec[:, across])
             if len(ends) != 4 or (side > 0).sum() != 2 or (side < 0).sum() != 2:
                 continue
@@ -391,10 +446,10 @@ def _repair(det: DetField, vertices: Array, pairs: NDArray[np.intp],
                 new_points.append(branch)
                 base += len(branch)
             graph.apply(keep, np.vstack(new_points), links)
-        elif lam[0] * lam[1] > 0 and value * lam[0] < 0:  # an extremum enclosing an oval
-            radii = np.sqrt(2 * abs(value) / np.abs(lam))
-            if radii.max() >= h:
+        elif low * high > 0 and value * low < 0:  # an extremum enclosing an oval
+            if math.sqrt(2 * abs(value) / min(abs(low), abs(high))) >= h:
                 continue
+            radii = np.sqrt(2 * abs(value) / np.abs(lam))
             ends, keep = graph.cut(point, 1.5 * radii.max() + 1e-3 * h)
             if len(ends):  # another curve passes close: leave it to the grid
                 continue
@@ -414,24 +469,50 @@ def _cycles(pairs: NDArray[np.intp], count: int) -> list[NDArray[np.intp]]:
     others = np.concatenate([pairs[:, 1], pairs[:, 0]])
     if np.bincount(ends, minlength=count).max(initial=2) != 2 or len(ends) != 2 * count:
         raise RuntimeError("marching squares produced a vertex of degree other than two")
-    neighbours = others[np.argsort(ends, kind="stable")].reshape(count, 2).tolist()
-    seen = [False] * count
+    neighbours = others[np.argsort(ends, kind="stable")].reshape(count, 2)
+    first, second = neighbours[:, 0].tolist(), neighbours[:, 1].tolist()
+    seen = np.zeros(count, dtype=bool)
     cycles = []
-    for start in range(count):
-        if seen[start]:
-            continue
+    start = 0
+    while start < count:
         cycle = [start]
-        seen[start] = True
-        previous, current = start, neighbours[start][0]
-        while current != start:
-            seen[current] = True
+        previous, current = start, first[start]
+        while current != start:  # (a two-vertex cycle returns to start through its second edge)
             cycle.append(current)
-            a, b = neighbours[current]
-            previous, current = current, (b if a == previous else a)
-            if a == b:  # a two-vertex cycle
-                break
+            following = first[current]
+            if following == previous:
+                following = second[current]
+            previous, current = current, following
         cycles.append(np.array(cycle, dtype=np.intp))
+        seen[cycles[-1]] = True
+        unseen = np.flatnonzero(~seen[start:])
+        start += int(unseen[0]) if len(unseen) else count
     return cycles
+
+
+def _lift(vertices: Array, cycles: list[NDArray[np.intp]]) -> tuple[list[Array], Array]:
+    """Closed polylines on the torus as continuous lifts: each vertex plus the multiple of 2 pi
+    (per angle) that keeps every step short, and per cycle its offset (last to first point)."""
+    if not cycles:
+        return [], np.zeros((0, 2))
+    wrapped = vertices[np.concatenate(cycles)]
+    sizes = [len(cycle) for cycle in cycles]
+    last = np.cumsum(sizes) - 1
+    # Turns of 2 pi gained at each step: integers, so the lift is exact (no summed rounding).
+    jumps = np.rint((wrapped[:-1] - wrapped[1:]) / TWO_PI)
+    jumps[last[:-1]] = 0.0  # no step from one cycle into the next
+    turns = np.vstack([np.zeros((1, 2)), np.cumsum(jumps, axis=0)])
+    turns -= np.repeat(turns[last - np.array(sizes) + 1], sizes, axis=0)
+    points = wrapped + TWO_PI * turns
+    first = wrapped[last - np.array(sizes) + 1]
+    offsets = TWO_PI * (turns[last] + np.rint((wrapped[last] - first) / TWO_PI))
+    return np.split(points, last[:-1] + 1), offsets
+
+
+def _take(array: NDArray, index: NDArray[np.intp]) -> NDArray:
+    """``array[index]`` along the first axis (``np.take`` copies whole rows: much faster than
+    fancy indexing for arrays of short rows)."""
+    return np.take(array, index, axis=0)
 
 
 @dataclass
@@ -444,56 +525,106 @@ class _Loops:
     offset: Array
 
     def bounds(self) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
-        starts = np.flatnonzero(np.r_[True, self.loop[1:] != self.loop[:-1]])
-        ends = np.r_[starts[1:], len(self.loop)] - 1
-        return starts, ends
+        counts = np.bincount(self.loop, minlength=len(self.offset))
+        ends = np.cumsum(counts) - 1
+        return ends - counts + 1, ends
+
+    def successors(self) -> tuple[NDArray[np.intp], Array]:
+        """For each point k, the index of the next point and the shift to add to it (the loop's
+        offset after its last point, else 0): point k is followed by points[next[k]] + shift[k]."""
+        starts, ends = self.bounds()
+        following = np.arange(1, len(self.points) + 1)
+        following[ends] = starts
+        shift = np.zeros_like(self.points)
+        shift[ends] = self.offset
+        return following, shift
 
     def following(self) -> Array:
         """The point after each point (lifted), shape of ``points``."""
-        starts, ends = self.bounds()
-        nxt = np.roll(self.points, -1, axis=0)
-        nxt[ends] = self.points[starts] + self.offset[self.loop[starts]]
-        return nxt
+        following, shift = self.successors()
+        return _take(self.points, following) + shift
 
     def preceding(self) -> Array:
         starts, ends = self.bounds()
-        prv = np.roll(self.points, 1, axis=0)
-        prv[starts] = self.points[ends] - self.offset[self.loop[ends]]
-        return prv
+        previous = np.arange(-1, len(self.points) - 1)
+        previous[starts] = ends
+        shift = np.zeros_like(self.points)
+        shift[starts] = -self.offset
+        return _take(self.points, previous) + shift
 
-    def insert(self, after: NDArray[np.intp], points: Array, order: Array | None = None) -> NDArray[np.intp]:
-        """Insert ``points`` after the given indices (``order`` in (0, 1) sorts several in one
-        segment); returns the new index of every inserted point."""
-        keys = np.arange(len(self.points), dtype=float)
-        new_keys = after + (0.5 if order is None else order)
-        permutation = np.argsort(np.concatenate([keys, new_keys]), kind="stable")
-        self.points = np.vstack([self.points, points])[permutation]
-        self.loop = np.concatenate([self.loop, self.loop[after]])[permutation]
-        position = np.empty(len(permutation), dtype=np.intp)
-        position[permutation] = np.arange(len(permutation))
-        return position[len(keys):]
+    def insert(self, after: NDArray[np.intp], points: Array,
+               order: Array | None = None) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+        """Insert ``points`` after the given indices, increasing unless ``order`` (in (0, 1)) is
+        given, which sorts several in one segment. Returns, per new position, the index of its
+        point in the old points followed by the inserted ones (to reorder data kept alongside,
+        see ``_inserted``), and the new positions of the inserted points."""
+        count = len(self.points)
+        rank = np.arange(len(after)) if order is None else np.lexsort((order, after))
+        # Sorted by segment, inserted point k moves behind the k inserted before it; an old point
+        # behind all those inserted in segments before its own.
+        new = np.empty(len(after), dtype=np.intp)
+        new[rank] = after[rank] + np.arange(1, len(after) + 1)
+        source = np.empty(count + len(after), dtype=np.intp)
+        source[np.arange(count) + np.cumsum(np.bincount(after + 1, minlength=count + 1))[:count]] = (
+            np.arange(count))
+        source[new] = np.arange(count, count + len(after))
+        self.points = _inserted(self.points, points, source)
+        self.loop = _inserted(self.loop, self.loop[after], source)
+        return source, new
 
 
-def _project(det: DetField, start: Array, direction: Array, scale: float,
-             reach: Array) -> tuple[Array, NDArray[np.bool_]]:
-    """Newton along a fixed unit direction onto det J = 0; ``ok`` where it converged (last step
-    below 1e-10 of the reach: quadratic convergence leaves an error far below that) within reach."""
-    t = np.zeros(len(start))
+def _inserted(existing: NDArray, added: NDArray, source: NDArray[np.intp]) -> NDArray:
+    """Rows of ``existing`` and ``added`` reordered by ``source`` (from ``_Loops.insert``)."""
+    return _take(np.concatenate([existing, added]), source)
+
+
+# Columns of the samples taken at every curve point (``_sample``): det J, its gradient, the rows
+# of J (de_k/dalpha for both legs, then de_k/dbeta), the image (d1, d2), the kernel sine and J t.
+_DET, _GRAD, _ROW_A, _ROW_B, _IMAGE, _SINE, _MOVED = (0, slice(1, 3), slice(3, 5), slice(5, 7),
+                                                      slice(7, 9), 9, slice(10, 12))
+_SAMPLED = GRADIENT + ROWS + LENGTHS2
+
+
+def _sample(det: DetField, alpha: Array, beta: Array) -> Array:
+    """Everything refinement and the cusp search need at the points, from one evaluation of the
+    forms: shape (n, 12), one row per point, columns as named above."""
+    values = det.evaluate(alpha, beta, _SAMPLED)
+    samples = np.empty((12, len(alpha)))
+    samples[:7] = values[:7]
+    samples[_IMAGE] = np.sqrt(np.maximum(values[7:9], 0.0))
+    samples[_SINE], samples[_MOVED] = _kernel_sine(values[1], values[2], values[_ROW_A], values[_ROW_B])
+    return samples.T.copy()
+
+
+def _dot(a: Array, b: Array) -> Array:
+    """Row-wise dot products of two (n, 2) arrays."""
+    return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1]
+
+
+def _project(det: DetField, start: Array, direction: Array, scale: float, reach: Array,
+             guess: Array) -> tuple[Array, NDArray[np.bool_], Array]:
+    """Newton along a fixed unit direction onto det J = 0, from ``start`` + ``guess`` times the
+    direction; ``ok`` where it converged (last step below 1e-10 of the reach: quadratic convergence
+    leaves an error far below that) within reach of ``start``. Returns the points, ``ok`` and the
+    samples there (``_sample``)."""
+    a0, b0, da0, db0 = start[:, 0], start[:, 1], direction[:, 0], direction[:, 1]
+    tolerance = 1e-10 * reach
+    t = guess
     step = np.full(len(start), np.inf)
-    for _ in range(8):
-        point = start + t[:, None] * direction
-        d, da, db = det.det_grad(point[:, 0], point[:, 1])
-        slope = da * direction[:, 0] + db * direction[:, 1]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            step = np.where(slope != 0, d / slope, 0.0)
-        step = np.where(np.isfinite(step), step, np.inf)
-        t = np.where(np.isfinite(step), t - step, t)
-        if np.all(np.abs(step) <= 1e-10 * reach):
-            break
-    point = start + t[:, None] * direction
-    residual = np.abs(det.det(point[:, 0], point[:, 1]))
-    return point, ((np.abs(step) <= 1e-10 * reach) & (residual <= 1e-11 * scale)
-                   & (np.abs(t) <= reach))
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        for _ in range(8):
+            d, da, db = det.evaluate(a0 + t * da0, b0 + t * db0, GRADIENT)
+            slope = da * da0 + db * db0
+            step = d / slope
+            step[slope == 0] = 0.0
+            moved = t - step
+            t = np.where(np.isfinite(moved), moved, t)  # no step where it is not finite (nor converged)
+            if (np.abs(step) <= tolerance).all():
+                break
+    alpha, beta = a0 + t * da0, b0 + t * db0
+    samples = _sample(det, alpha, beta)
+    ok = (np.abs(step) <= tolerance) & (np.abs(samples[:, _DET]) <= 1e-11 * scale) & (np.abs(t) <= reach)
+    return np.stack([alpha, beta], axis=-1), ok, samples
 
 
 def _bridge(field: ScalarDet, start: Array, direction: Array, targets: Array, arrivals: Array, h: float,
@@ -532,7 +663,7 @@ def _bridge(field: ScalarDet, start: Array, direction: Array, targets: Array, ar
         # Did this step pass a target? (within the swept segment x -> z, met head-on)
         d0, d1 = z0 - x0, z1 - x1
         length = math.hypot(d0, d1)
-        rel = _wrap(targets - np.array([x0, x1]))
+        rel = _nearest(targets - np.array([x0, x1]))
         along = (rel[:, 0] * d0 + rel[:, 1] * d1) / (length * length)
         gap = np.abs(rel[:, 0] * d1 - rel[:, 1] * d0) / length
         hit = np.flatnonzero((along >= -0.1) & (along <= 1.1) & (gap <= 0.1 * length + 1e-12)
@@ -552,14 +683,14 @@ def _bridge_graph(det: DetField, graph: _Graph, h: float, scale: float) -> None:
     lines, a thin oval). They are removed and every cut end is continued along the curve until it
     meets another cut end head-on; the graph is left unchanged if that does not pair all ends."""
     vertices, pairs = graph.vertices, graph.pairs
-    _, da, db = det.det_grad(vertices[:, 0], vertices[:, 1])
+    _, da, db = det.evaluate(vertices[:, 0], vertices[:, 1], GRADIENT)
     tangent = np.stack([-db, da], axis=-1) / np.maximum(np.hypot(da, db), 1e-300)[:, None]
-    chord = _wrap(vertices[pairs[:, 1]] - vertices[pairs[:, 0]])
-    chord /= np.maximum(np.hypot(*chord.T), 1e-300)[:, None]
+    chord = _nearest(_take(vertices, pairs[:, 1]) - _take(vertices, pairs[:, 0]))
+    chord /= np.maximum(np.hypot(chord[:, 0], chord[:, 1]), 1e-300)[:, None]
     # perp(grad det J) is one continuous orientation along a curve: an edge that follows the curve
     # has it pointing along the chord (or against it) at both ends alike.
-    first = np.einsum("ij,ij->i", chord, tangent[pairs[:, 0]])
-    second = np.einsum("ij,ij->i", chord, tangent[pairs[:, 1]])
+    first = _dot(chord, _take(tangent, pairs[:, 0]))
+    second = _dot(chord, _take(tangent, pairs[:, 1]))
     bad = (np.abs(first) < 0.5) | (np.abs(second) < 0.5) | (first * second <= 0)
     if not bad.any():
         return
@@ -570,8 +701,8 @@ def _bridge_graph(det: DetField, graph: _Graph, h: float, scale: float) -> None:
         return  # a vertex with both edges bad: too tangled to fix locally
     neighbour = np.empty(len(vertices), dtype=np.intp)
     neighbour[kept[:, 0]], neighbour[kept[:, 1]] = kept[:, 1], kept[:, 0]
-    outward = _wrap(vertices[ends] - vertices[neighbour[ends]])
-    outward = tangent[ends] * np.sign(np.einsum("ij,ij->i", tangent[ends], outward))[:, None]
+    outward = _nearest(vertices[ends] - vertices[neighbour[ends]])
+    outward = tangent[ends] * np.sign(_dot(tangent[ends], outward))[:, None]
     field = ScalarDet(det.matrix)
     free = np.ones(len(ends), dtype=bool)
     links: list[tuple[int, int]] = []
@@ -595,18 +726,16 @@ def _bridge_graph(det: DetField, graph: _Graph, h: float, scale: float) -> None:
     graph.apply(~bad, np.vstack(new_points), links)
 
 
-def _kernel_sine(det: DetField, points: Array) -> tuple[Array, Array]:
+def _kernel_sine(da: Array, db: Array, ea: Array, eb: Array) -> tuple[Array, Array]:
     """|sin| of the angle between the curve's tangent and the kernel of J (0 exactly at cusps): the
     unit tangent dotted with the unit direction of the larger row of J; and J t (t = perp(grad
-    det J), one orientation along a curve), which reverses at a cusp."""
-    _, da, db = det.det_grad(points[:, 0], points[:, 1])
-    ea, eb = det.rows(points[:, 0], points[:, 1])
+    det J), one orientation along a curve, shape (2, n)), which reverses at a cusp. ``ea``, ``eb``:
+    the rows of J, shape (2, n)."""
     norms = np.hypot(ea, eb)
-    row = np.argmax(norms, axis=0)
-    pick = np.arange(len(points))
-    moved = (-ea * db + eb * da).T
-    scale = np.maximum(norms[row, pick] * np.hypot(da, db), 1e-300)
-    return np.abs(moved[pick, row]) / scale, moved
+    first = norms[0] >= norms[1]  # the larger row (the first on a tie)
+    moved = -ea * db + eb * da
+    scale = np.maximum(np.where(first, norms[0], norms[1]) * np.hypot(da, db), 1e-300)
+    return np.abs(np.where(first, moved[0], moved[1])) / scale, moved
 
 
 def _parabola_minimum(first: Array, middle: Array, last: Array) -> Array:
@@ -619,94 +748,105 @@ def _parabola_minimum(first: Array, middle: Array, last: Array) -> Array:
     return np.minimum(np.minimum(first, last), np.minimum(middle, inside))
 
 
-def _refine(det: DetField, loops: _Loops, scale: float) -> None:
-    """Split segments until the image is resolved (module docstring, step 3), in place."""
-    images = det.lengths(loops.points[:, 0], loops.points[:, 1])
-    sines, velocity = _kernel_sine(det, loops.points)
-    nloops = len(loops.offset)
-    low = np.full((nloops, 2), np.inf)
-    high = np.full((nloops, 2), -np.inf)
-    np.minimum.at(low, loops.loop, images)
-    np.maximum.at(high, loops.loop, images)
-    extent = (high - low).max(axis=1)
+def _hidden_pairs(at_p: Array, at_q: Array, at_m: Array, length: Array) -> NDArray[np.bool_]:
+    """Segments that may hide a pair of cusps, from the samples at their ends and midpoints.
+
+    A pair of cusps may hide in a segment across which J t does not reverse (an even number of
+    cusps inside) when the kernel sine is small at both ends: the signed kernel sine (sign of J t
+    against its value at p) through p, the midpoint and q is a parabola whose dip below zero
+    predicts the pair; split until the pair is separated.
+    """
+    sp, sq = at_p[:, _SINE], at_q[:, _SINE]
+    moved_p = at_p[:, _MOVED]
+    hidden = ((_dot(moved_p, at_q[:, _MOVED]) > 0) & (np.maximum(sp, sq) < PAIR_SINE)
+              & (length > CUSP_GAP))
+    candidates = np.flatnonzero(hidden)  # rare: the parabola only where it can matter
+    if len(candidates):
+        signed_m = at_m[candidates, _SINE] * np.sign(_dot(at_m[candidates, _MOVED], moved_p[candidates]))
+        hidden[candidates] = _parabola_minimum(sp[candidates], signed_m, sq[candidates]) < 0
+    return hidden
+
+
+def _cubic_offset(chord: Array, length: Array, grad_p: Array, grad_q: Array) -> Array:
+    """Where the curve crosses the perpendicular bisector of its chord p -> q, as an offset along
+    the chord's normal: the cubic through p and q with the curve's tangents there gives
+    length (m_p - m_q) / 8, m the slope of a tangent against the chord (error ~ length^4, so that
+    projection from there takes one Newton step fewer than from the chord's midpoint). 0 where
+    the tangents are too steep for that (beyond a quarter of the length)."""
+    # The tangent is perp(grad det J), so its slope against the chord c is (grad . c) / (grad x c).
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        m_p = _dot(grad_p, chord) / (grad_p[:, 0] * chord[:, 1] - grad_p[:, 1] * chord[:, 0])
+        m_q = _dot(grad_q, chord) / (grad_q[:, 0] * chord[:, 1] - grad_q[:, 1] * chord[:, 0])
+        offset = length * (m_p - m_q) / 8
+    return np.where(np.abs(offset) <= 0.25 * length, offset, 0.0)  # (NaN fails the test too)
+
+
+def _refine(det: DetField, loops: _Loops, samples: Array, scale: float) -> Array:
+    """Split segments until the image is resolved (module docstring, step 3), in place; returns
+    the samples (``_sample``) of the refined points. Each round handles, vectorized, the segments
+    next to the points inserted in the previous one."""
+    images = samples[:, _IMAGE]
+    starts, _ = loops.bounds()
+    extent = (np.maximum.reduceat(images, starts) - np.minimum.reduceat(images, starts)).max(axis=1)
     floor = MIN_CHORD * float(np.ptp(images, axis=0).max())
     active = np.ones(len(loops.points), dtype=bool)
     for _ in range(MAX_ROUNDS):
         index = np.flatnonzero(active)
         if not len(index):
             break
-        p, q = loops.points[index], loops.following()[index]
+        successor, shift = loops.successors()
+        following = successor[index]
+        p = _take(loops.points, index)
+        q = _take(loops.points, following) + _take(shift, index)
         chord = q - p
         length = np.hypot(chord[:, 0], chord[:, 1])
         normal = np.stack([-chord[:, 1], chord[:, 0]], axis=-1) / np.maximum(length, 1e-300)[:, None]
-        middle, ok = _project(det, (p + q) / 2, normal, scale, length)
-        starts, ends = loops.bounds()
-        last = np.isin(index, ends)
-        following = np.where(index + 1 < len(images), index + 1, 0)
-        following[last] = starts[np.searchsorted(ends, index[last])]
-        image_p, image_q = images[index], images[following]
-        image_m = det.lengths(middle[:, 0], middle[:, 1])
-        image_step = image_q - image_p
-        image_chord = np.hypot(*image_step.T)
+        centre = (p + q) / 2
+        at_p, at_q = _take(samples, index), _take(samples, following)
+        guess = _cubic_offset(chord, length, at_p[:, _GRAD], at_q[:, _GRAD])
+        middle, ok, sampled = _project(det, centre, normal, scale, length, guess)
+        image_p, image_m = at_p[:, _IMAGE], sampled[:, _IMAGE]
+        image_step = at_q[:, _IMAGE] - image_p
+        image_chord = np.hypot(image_step[:, 0], image_step[:, 1])
         # Distance of the image midpoint from the image chord (the segment, not its line): the
         # sagitta, about curvature * chord^2 / 8, and large when the image turns back inside.
-        along = np.einsum("ij,ij->i", image_m - image_p, image_step) / np.maximum(image_chord**2, 1e-300)
+        along = _dot(image_m - image_p, image_step) / np.maximum(image_chord**2, 1e-300)
         foot = image_p + np.clip(along, 0.0, 1.0)[:, None] * image_step
         deviation = np.hypot(*(image_m - foot).T)
-        offset = np.hypot(*(middle - (p + q) / 2).T)
-        # A pair of cusps may hide in a segment across which J t does not reverse (an even number
-        # of cusps inside) when the kernel sine is small at both ends: the signed kernel sine
-        # (sign of J t against its value at p) through p, the midpoint and q is a parabola whose
-        # dip below zero predicts the pair; split until the pair is separated.
-        sine_m, velocity_m = _kernel_sine(det, middle)
-        signed_m = sine_m * np.sign(np.einsum("ij,ij->i", velocity_m, velocity[index]))
-        sp, sq = sines[index], sines[following]
-        bottom = _parabola_minimum(sp, signed_m, sq)
-        hidden = ((np.einsum("ij,ij->i", velocity[index], velocity[following]) > 0)
-                  & (np.maximum(sp, sq) < PAIR_SINE) & (bottom < 0) & (length > CUSP_GAP))
+        offset = np.hypot(*(middle - centre).T)
+        hidden = _hidden_pairs(at_p, at_q, sampled, length)
         split = ok & (((deviation > DEVIATION * image_chord) & (deviation > floor))
                       | (image_chord > MAX_CHORD * extent[loops.loop[index]])
                       | (offset > CONFIGURATION_SAGITTA) | hidden)
         split &= length > 1e-12
-        after = index[split]
-        new = loops.insert(after, middle[split])
-        keep = np.ones(len(loops.points), dtype=bool)
-        keep[new] = False
-        old_position = np.flatnonzero(keep)
-        new_images = np.empty((len(loops.points), 2))
-        new_images[old_position] = images
-        new_images[new] = image_m[split]
-        images = new_images
-        new_sines = np.empty(len(loops.points))
-        new_velocity = np.empty((len(loops.points), 2))
-        new_sines[old_position], new_velocity[old_position] = sines, velocity
-        new_sines[new], new_velocity[new] = sine_m[split], velocity_m[split]
-        sines, velocity = new_sines, new_velocity
+        chosen = np.flatnonzero(split)
+        after = index[chosen]
+        source, new = loops.insert(after, _take(middle, chosen))  # ``after`` is increasing
+        samples = _inserted(samples, _take(sampled, chosen), source)
         active = np.zeros(len(loops.points), dtype=bool)
         active[new] = True
-        active[old_position[after]] = True
+        active[new - 1] = True  # the point before each inserted one starts a new segment too
+    return samples
 
 
-def _tangents(det: DetField, loops: _Loops) -> Array:
-    """Unit tangents of det J = 0 at the points, oriented along the loops."""
-    _, da, db = det.det_grad(loops.points[:, 0], loops.points[:, 1])
-    tangent = np.stack([-db, da], axis=-1)
-    tangent /= np.maximum(np.hypot(da, db), 1e-300)[:, None]
-    sign = np.sign(np.einsum("ij,ij->i", tangent, loops.following() - loops.preceding()))
-    return tangent * np.where(sign == 0, 1.0, sign)[:, None]
-
-
-def _cusps(det: DetField, loops: _Loops) -> tuple[Array, NDArray[np.intp], NDArray[np.intp]]:
+def _cusps(det: DetField, loops: _Loops, samples: Array) -> tuple[Array, NDArray[np.intp], NDArray[np.intp]]:
     """Cusp configurations (lifted), the loop of each and the segment (point index) it lies in."""
-    tangent = _tangents(det, loops)
-    velocity = det.image_velocity(loops.points, tangent)
-    starts, ends = loops.bounds()
-    following = np.roll(velocity, -1, axis=0)
-    following[ends] = velocity[starts]
-    index = np.flatnonzero(np.einsum("ij,ij->i", velocity, following) <= 0)
+    # The unit tangents, oriented along the loops, and the image velocity J_d t there.
+    grad = samples[:, _GRAD]
+    tangent = np.stack([-grad[:, 1], grad[:, 0]], axis=-1) / np.maximum(
+        np.hypot(grad[:, 0], grad[:, 1]), 1e-300)[:, None]
+    sign = np.sign(_dot(tangent, loops.following() - loops.preceding()))
+    tangent *= np.where(sign == 0, 1.0, sign)[:, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        velocity = np.nan_to_num((samples[:, _ROW_A] * tangent[:, :1] + samples[:, _ROW_B] * tangent[:, 1:])
+                                 / (2.0 * samples[:, _IMAGE]))
+    successor, shift = loops.successors()
+    following = _take(velocity, successor)
+    index = np.flatnonzero(_dot(velocity, following) <= 0)
     if not len(index):
         return np.zeros((0, 2)), np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
-    p, q = loops.points[index], loops.following()[index]
+    p = _take(loops.points, index)
+    q = _take(loops.points, successor[index]) + _take(shift, index)
     speed_p = np.hypot(*velocity[index].T)
     speed_q = np.hypot(*following[index].T)
     weight = speed_p / np.maximum(speed_p + speed_q, 1e-300)
@@ -716,11 +856,33 @@ def _cusps(det: DetField, loops: _Loops) -> tuple[Array, NDArray[np.intp], NDArr
     keep = converged & near
     points, index = points[keep], index[keep]
     # The same cusp found from two adjacent segments (it sat on a point): keep one.
+    close = _close(points, 1e-8).tolist()
     unique: list[int] = []
     for k in range(len(points)):
-        if all(np.abs(_wrap(points[k] - points[u])).max() > 1e-8 for u in unique):
+        if not any(close[k][u] for u in unique):
             unique.append(k)
     return points[unique], loops.loop[index[unique]], index[unique]
+
+
+def _insert_cusps(loops: _Loops, images: Array, cusp_points: Array, cusp_images: Array,
+                  segment: NDArray[np.intp]) -> Array:
+    """Put each cusp into its segment so the drawn curve has the exact tip, in place; returns the
+    images of the points updated alike."""
+    successor, shift = loops.successors()
+    p, q = loops.points[segment], loops.points[successor[segment]] + shift[segment]
+    chord = q - p
+    position = _dot(cusp_points - p, chord) / np.maximum(_dot(chord, chord), 1e-300)
+    # A cusp on a point (to rounding) replaces it; otherwise it is inserted in its segment.
+    on_p = np.hypot(*(cusp_points - p).T) <= 1e-13
+    on_q = ~on_p & (np.hypot(*(cusp_points - q).T) <= 1e-13)
+    images = images.copy()
+    loops.points[segment[on_p]] = cusp_points[on_p]
+    images[segment[on_p]] = cusp_images[on_p]
+    loops.points[successor[segment[on_q]]] = cusp_points[on_q] - shift[segment[on_q]]
+    images[successor[segment[on_q]]] = cusp_images[on_q]
+    inside = ~(on_p | on_q)
+    source, _ = loops.insert(segment[inside], cusp_points[inside], np.clip(position[inside], 1e-6, 1 - 1e-6))
+    return _inserted(images, cusp_images[inside], source)
 
 
 def singular_locus(geometry: Geometry, grid: int = GRID) -> SingularLocus:
@@ -743,54 +905,45 @@ def singular_locus(geometry: Geometry, grid: int = GRID) -> SingularLocus:
         return _frozen(SingularLocus(geometry, (), (), empty, empty.copy(), empty.copy(),
                                      everywhere_singular=scale <= 1e-12 * size))
     vertices, pairs = _repair(det, vertices, pairs, grid)
-    lifted, loop_ids, offsets, isolated, isolated_curves = [], [], [], [], []
-    for cycle in _cycles(pairs, len(vertices)):
-        wrapped = vertices[cycle]
-        steps = _wrap(np.diff(wrapped, axis=0))
-        points = wrapped[0] + np.vstack([np.zeros((1, 2)), np.cumsum(steps, axis=0)])
-        closing = points[-1] + _wrap(wrapped[0] - wrapped[-1])
-        offset = np.round((closing - points[0]) / TWO_PI) * TWO_PI
-        images = det.lengths(points[:, 0], points[:, 1])
+    lifts, lift_offsets = _lift(vertices, _cycles(pairs, len(vertices)))
+    everything = np.vstack(lifts) if lifts else np.zeros((0, 2))
+    samples = _sample(det, everything[:, 0], everything[:, 1])
+    lifted, offsets, isolated, isolated_curves = [], [], [], []
+    kept = np.ones(len(everything), dtype=bool)
+    start = 0
+    for points, offset in zip(lifts, lift_offsets, strict=True):
+        images = samples[start:start + len(points), _IMAGE]
         if np.ptp(images, axis=0).max() <= ISOLATED_EXTENT * geometry.scale:
             isolated.append(images.mean(axis=0))
             isolated_curves.append(np.vstack([points, points[:1] + offset]))
-            continue
-        loop_ids.append(np.full(len(points), len(offsets), dtype=np.intp))
-        lifted.append(points)
-        offsets.append(offset)
+            kept[start:start + len(points)] = False
+        else:
+            lifted.append(points)
+            offsets.append(offset)
+        start += len(points)
     isolated_points = np.array(isolated).reshape(-1, 2)
     if not lifted:
         return _frozen(SingularLocus(geometry, (), (), empty, empty.copy(), isolated_points,
                                      isolated_configurations=tuple(isolated_curves)))
-    loops = _Loops(np.vstack(lifted), np.concatenate(loop_ids), np.array(offsets))
-    _refine(det, loops, scale)
-    cusp_points, cusp_loops, segment = _cusps(det, loops)
+    loop_ids = np.repeat(np.arange(len(lifted)), [len(points) for points in lifted])
+    loops = _Loops(np.vstack(lifted), loop_ids, np.array(offsets))
+    samples = _refine(det, loops, samples[kept], scale)
+    cusp_points, cusp_loops, segment = _cusps(det, loops, samples)
+    cusp_images = det.lengths(*_wrap(cusp_points).T)
+    images = samples[:, _IMAGE]
     if len(cusp_points):
-        p, q = loops.points[segment], loops.following()[segment]
-        chord = q - p
-        position = np.einsum("ij,ij->i", cusp_points - p, chord) / np.maximum(
-            np.einsum("ij,ij->i", chord, chord), 1e-300)
-        # A cusp on a point (to rounding) replaces it; otherwise it is inserted in its segment.
-        on_p = np.hypot(*(cusp_points - p).T) <= 1e-13
-        on_q = ~on_p & (np.hypot(*(cusp_points - q).T) <= 1e-13)
-        loops.points[segment[on_p]] = cusp_points[on_p]
-        starts, ends = loops.bounds()
-        last = np.isin(segment, ends)
-        following = np.where(last, starts[np.searchsorted(ends, segment)], segment + 1)
-        loops.points[following[on_q]] = cusp_points[on_q] - np.where(
-            last[on_q, None], loops.offset[loops.loop[segment[on_q]]], 0.0)
-        inside = ~(on_p | on_q)
-        loops.insert(segment[inside], cusp_points[inside], np.clip(position[inside], 1e-6, 1 - 1e-6))
-    starts, ends = loops.bounds()
-    configurations, curves = [], []
-    for number, (start, end) in enumerate(zip(starts, ends, strict=True)):
-        points = loops.points[start:end + 1]
-        points = np.vstack([points, points[:1] + loops.offset[number]])
-        configurations.append(points)
-        curves.append(det.lengths(points[:, 0], points[:, 1]))
+        images = _insert_cusps(loops, images, cusp_points, cusp_images, segment)
     order = np.lexsort((segment, cusp_loops)) if len(cusp_points) else np.zeros(0, dtype=np.intp)
     cusp_configurations = _wrap(cusp_points[order]).reshape(-1, 2)
-    cusps = det.lengths(cusp_configurations[:, 0], cusp_configurations[:, 1]).reshape(-1, 2)
+    cusps = cusp_images[order].reshape(-1, 2)
+    starts, ends = loops.bounds()
+    # Each closed loop repeats its first point (lifted by the offset) at the end; d1, d2 are
+    # periodic, so its image too.
+    configurations, curves = [], []
+    for start, end, offset in zip(starts.tolist(), ends.tolist(), loops.offset, strict=True):
+        points = loops.points[start:end + 1]
+        configurations.append(np.vstack([points, points[:1] + offset]))
+        curves.append(np.vstack([images[start:end + 1], images[start:start + 1]]))
     return _frozen(SingularLocus(geometry, tuple(curves), tuple(configurations), cusps,
                                  cusp_configurations, isolated_points, cusp_loops[order],
                                  tuple(isolated_curves)))

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from kinematics import model, preset, solve
+from kinematics.cusps import FORMS
 from kinematics.geometry import PRESETS, Geometry
 from kinematics.singular import DetField, SingularLocus, cusp_residual, refine_cusps, singular_locus
 
@@ -103,6 +104,45 @@ def test_density_follows_the_curvature_of_the_image(loci, name):
         smooth = np.ones(len(turn), dtype=bool)
         smooth[np.array(tips, dtype=int) - 1] = False
         assert turn[smooth].max() < 0.1  # about 5 degrees per segment elsewhere
+
+
+@pytest.mark.parametrize("name", ["paper-default", "paper-aligned-0"])
+def test_every_form_of_the_det_field_matches_the_model(name):
+    """``DetField.evaluate``'s forms against the generated model: values exactly, first and second
+    partials against central differences of the model's J."""
+    geometry = preset(name)
+    det = DetField(geometry)
+    rng = np.random.default_rng(7)
+    alpha, beta = rng.uniform(-4.0, 4.0, 40), rng.uniform(-4.0, 4.0, 40)
+    form = dict(zip(FORMS, det.evaluate(alpha, beta, tuple(FORMS)), strict=True))
+    j = model.jacobian(geometry, alpha, beta)
+    size = np.abs(j).max()
+    np.testing.assert_allclose(form["det"], model.det_jacobian(geometry, alpha, beta), rtol=0,
+                               atol=1e-13 * size**2)
+    d1, d2 = model.leg_lengths(geometry, alpha, beta)
+    step = 1e-5
+    for leg, length in enumerate((d1, d2)):
+        np.testing.assert_allclose(form[f"length2_{leg}"], length**2, rtol=1e-12)
+        np.testing.assert_allclose(form[f"e_a_{leg}"], j[:, leg, 0], rtol=0, atol=1e-13 * size)
+        np.testing.assert_allclose(form[f"e_b_{leg}"], j[:, leg, 1], rtol=0, atol=1e-13 * size)
+        for suffix, (column, da, db) in {"aa": (0, step, 0), "ab": (0, 0, step), "bb": (1, 0, step)}.items():
+            difference = (model.jacobian(geometry, alpha + da, beta + db)[:, leg, column]
+                          - model.jacobian(geometry, alpha - da, beta - db)[:, leg, column]) / (2 * step)
+            np.testing.assert_allclose(form[f"e_{suffix}_{leg}"], difference, rtol=0, atol=1e-8 * size)
+    for suffix, (da, db) in {"a": (step, 0), "b": (0, step)}.items():
+        difference = (model.det_jacobian(geometry, alpha + da, beta + db)
+                      - model.det_jacobian(geometry, alpha - da, beta - db)) / (2 * step)
+        np.testing.assert_allclose(form[f"det_{suffix}"], difference, rtol=0, atol=1e-8 * size**2)
+    for suffix, first in {"aa": "det_a", "ab": "det_a", "bb": "det_b"}.items():
+        da, db = (step, 0) if suffix == "aa" else (0, step)
+        difference = (det.evaluate(alpha + da, beta + db, (first,))[0]
+                      - det.evaluate(alpha - da, beta - db, (first,))[0]) / (2 * step)
+        np.testing.assert_allclose(form[f"det_{suffix}"], difference, rtol=0, atol=1e-8 * size**2)
+    # Restricted to grid lines, the forms are trigonometric polynomials in the free angle.
+    for axis, names in ((0, ("det", "det_a")), (1, ("det", "det_b"))):
+        fixed, free = (beta, alpha) if axis == 0 else (alpha, beta)
+        np.testing.assert_allclose(DetField.on_line(det.line(fixed, axis, names), free),
+                                   det.evaluate(alpha, beta, names), rtol=0, atol=1e-14 * size**2)
 
 
 def test_paper_cusp_is_found_and_refined(loci):
