@@ -7,8 +7,9 @@ run, and the ratio baseline / ours (> 1: ours is faster). CPU medians are printe
 machine they are the steadier number.
 
 * constraint_curves: ``kinematics.curves`` (both curves, intersections from ``solve``), and the
-  curves alone, vs. a 1000 x 1000 grid evaluation of e1, e2 with linear interpolation of the sign
-  changes (unconnected points, about 1e-3 rad apart; no intersections).
+  curves alone (at the default spacing and at the app's, ``app.views.CURVE_SPACING``), vs. a
+  1000 x 1000 grid evaluation of e1, e2 with linear interpolation of the sign changes (unconnected
+  points, about 1e-3 rad apart; no intersections).
 * polynomial_graph: ``kinematics.graph`` vs. ``numpy.polyval`` on 721 samples of tan(alpha/2)
   times cos^8 plus ``numpy.roots`` (no multiplicities), at a regular point and at a fold.
 * real_count_map 300 x 300: ``kinematics.regions`` vs. a Python loop of ``solve`` over a 30 x 30
@@ -28,6 +29,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from app.views import CURVE_SPACING
 from kinematics import curves as curves_module
 from kinematics import leg_lengths, model, preset, solve
 from kinematics.curves import constraint_curve_polylines, constraint_curves
@@ -117,6 +119,10 @@ def main() -> None:
     both = cold(lambda: (constraint_curve_polylines(DEFAULT, fig2[0], 0),
                          constraint_curve_polylines(DEFAULT, fig2[1], 1)))
     row("  curves only (2 polylines)", measure(both, repeat), contour, "1000^2 grid contour")
+    both_app = cold(lambda: (constraint_curve_polylines(DEFAULT, fig2[0], 0, CURVE_SPACING),
+                             constraint_curve_polylines(DEFAULT, fig2[1], 1, CURVE_SPACING)))
+    row(f"  curves only, spacing {CURVE_SPACING} (app)", measure(both_app, repeat), contour,
+        "1000^2 grid contour")
     given = solve(DEFAULT, *fig2)
     row("  solution given (as the app)", measure(cold(lambda: constraint_curves(DEFAULT, *fig2, given)),
                                                  repeat), contour, "1000^2 grid contour")

@@ -4,14 +4,24 @@ Each constraint is ``e = f(alpha)^T E g(beta)`` (``model.trig_forms``), so for a
 ``A + B cos(beta) + C sin(beta) = 0`` with A, B, C affine in (cos alpha, sin alpha), and has the two
 closed-form roots ``beta = phi +- omega``, ``phi = atan2(C, B)``, ``omega = atan2(sqrt(D), -A)``,
 where ``D = B^2 + C^2 - A^2`` is a trigonometric polynomial of degree 2 in alpha. Its real zeros, the
-unit-circle roots of the quartic ``z^2 D`` in ``z = exp(i alpha)`` (no trouble at alpha = pi), are
-where the curve has a vertical tangent (simple zeros) or crosses itself / touches (double zeros).
+unit-circle roots of the quartic ``z^2 D`` in ``z = exp(i alpha)`` (no trouble at alpha = pi; Ferrari's
+closed form polished by Newton, checked against the quartic, else numpy's companion eigenvalues),
+are where the curve has a vertical tangent (simple zeros) or crosses itself / touches (double zeros).
+
 Between two consecutive zeros with D > 0 the two roots form one closed loop, ``phi + omega`` forward
 and ``phi - omega`` back, parametrised by ``alpha = lo + (hi - lo) (1 - cos theta) / 2`` so that the
-square-root behaviour at the ends becomes smooth in theta; the samples are then redistributed to
-equal arc length. Every sample is an exact point of the curve (up to rounding), crossing points
-(nodes) and vertical tangents are samples, and the polylines are cut at the seams of the torus
-[-pi, pi]^2 with the seam points projected back onto the curve in closed form.
+square-root behaviour at the ends becomes smooth in theta. Where D has no zero, the two roots are two
+branches over the whole circle, parametrised the same way over theta in [0, pi]. Each half loop
+(split further at a near-crossing) is a *segment*, sampled in two passes: a fixed grid measures its
+arc length, then samples go at equal arc length (interpolated in theta); a step still longer than 1.5
+spacings (a sharp turn the grid missed) has its segment sampled again on a grid refined by the
+samples. Every sample is an exact point of the curve (up to rounding); crossing points (nodes) and
+vertical tangents are samples.
+
+The polylines are cut at the seams of the torus [-pi, pi]^2, the seam points projected back onto the
+curve in closed form. The work is a fixed number of numpy calls per curve, on all its pieces at once
+(a piece at a time, numpy's per-call cost on a few hundred points dominated); the few scalars
+(the quartic, the nodes, the seam points: at most two per seam line) are plain Python.
 
 The intersections are the distinct real solutions of ``solver.solve`` (one point per solution,
 with its multiplicity), so that panel p8 always shows the same points as the other panels; at a
@@ -20,10 +30,12 @@ self-motion they are the isolated solutions and ``shared`` holds the common comp
 
 from __future__ import annotations
 
+import cmath
 import functools
 import itertools
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -34,17 +46,32 @@ from kinematics.solver import ForwardSolution, Status, solve
 
 Array = NDArray[np.float64]
 Polylines = tuple[Array, ...]
+_Form = list[list[float]]  # E as nested lists, rows (1, cos alpha, sin alpha), for scalar work
+_Trig2 = tuple[float, float, float, float, float]  # d0 + d1 . (cos, sin) x + d2 . (cos, sin) 2x
 
-PI = np.pi
-TWO_PI = 2 * np.pi
+PI = math.pi
+TWO_PI = 2 * math.pi
 # Target arc length (radians, in the (alpha, beta) plane) between consecutive samples.
 SPACING = 0.01
-_FIRST_PASS = 97
-_FIRST_THETA = np.linspace(0, TWO_PI, _FIRST_PASS)
+# First pass on a segment: this grid of fractions of its theta range. On the two halves of a loop
+# (theta in [0, pi] and [pi, 2 pi]) with (1 - cos theta) / 2 ready.
+_FIRST_GRID = np.linspace(0.0, 1.0, 97)
+_HALF_GRIDS = {(t0, t0 + PI): (t0 + PI * _FIRST_GRID, (1.0 - np.cos(t0 + PI * _FIRST_GRID)) / 2)
+               for t0 in (0.0, PI)}
+# A step longer than this many spacings has its segment sampled again (at most _REFINEMENTS times).
+_LONGEST = 1.5
+_REFINEMENTS = 4
+_STEP = np.array([0, 1])  # a step: from a sample to the next
+_DISCRIMINANT = np.array([-1.0, 1.0, 1.0])  # D = B^2 + C^2 - A^2 from the squares of (-A, B, C)
+# At least this many steps per half loop (a tiny oval still looks like one), at most _MAX_STEPS.
+_MIN_STEPS = 8
+_MAX_STEPS = 10000
 # Roots of z^2 D this close to the unit circle are real zeros of D (a double zero spreads ~1e-8).
 _ON_CIRCLE = 1e-6
 # Complex roots this close to the circle are near-crossings: sampled densely around.
 _NEAR_CIRCLE = 0.1
+# The first pass around a near-crossing: these multiples of its width either side.
+_NEAR_OFFSETS = (-8.0, -4.0, -2.0, -1.0, -0.5, 0.5, 1.0, 2.0, 4.0, 8.0)
 # Real zeros closer than this are one (double) zero split by rounding.
 _MERGE = 2e-6
 # |e| below this (relative to the size of its terms) along curve (1) marks the shared component.
@@ -87,269 +114,534 @@ def _basis(angle: Array) -> Array:
     return out
 
 
-def _closed_form(abc: Array) -> tuple[Array, Array, Array]:
-    """(phi, omega, D) for A + B cos x + C sin x = 0: roots x = phi +- omega where D >= 0."""
-    a, b, c = abc[..., 0], abc[..., 1], abc[..., 2]
-    disc = b * b + c * c - a * a
-    return np.arctan2(c, b), np.arctan2(np.sqrt(np.maximum(disc, 0.0)), -a), disc
+# --- Scalars in plain Python (numpy's per-call cost dominates on a few numbers) ----------------
+
+def _abc(form: _Form, alpha: float) -> tuple[float, float, float]:
+    """(A, B, C) at ``alpha``: e = A + B cos(beta) + C sin(beta)."""
+    (a0, b0, c0), (a1, b1, c1), (a2, b2, c2) = form
+    c, s = math.cos(alpha), math.sin(alpha)
+    return a0 + a1 * c + a2 * s, b0 + b1 * c + b2 * s, c0 + c1 * c + c2 * s
 
 
-def _nearest_root(abc: Array, guess: float) -> float:
-    """The root of A + B cos x + C sin x nearest to ``guess`` (returned near ``guess``)."""
-    a, b, c = (float(v) for v in abc)
+def _abc_at_beta(form: _Form, beta: float) -> tuple[float, float, float]:
+    """(A', B', C') at ``beta``: e = A' + B' cos(alpha) + C' sin(alpha)."""
+    (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = form
+    c, s = math.cos(beta), math.sin(beta)
+    return a0 + a1 * c + a2 * s, b0 + b1 * c + b2 * s, c0 + c1 * c + c2 * s
+
+
+def _bilinear(form: _Form, u: tuple[float, float, float], v: tuple[float, float, float]) -> float:
+    return sum(u[i] * (form[i][0] * v[0] + form[i][1] * v[1] + form[i][2] * v[2]) for i in range(3))
+
+
+def _roots_of(abc: tuple[float, float, float]) -> tuple[float, float]:
+    """phi + omega, phi - omega: the roots of A + B cos x + C sin x (one double root where D <= 0)."""
+    a, b, c = abc
     phi, omega = math.atan2(c, b), math.atan2(math.sqrt(max(b * b + c * c - a * a, 0.0)), -a)
-    moves = [(root - guess + PI) % TWO_PI - PI for root in (phi + omega, phi - omega)]
-    return guess + min(moves, key=abs)
+    return phi + omega, phi - omega
 
 
-def _circle_zeros(form: Array) -> tuple[Array, Array, Array]:
-    """Real zeros of D(alpha) (merged, sorted), and near-real ones: (zeros, near, near widths)."""
-    a, b, c = (_laurent_square(*column) for column in form.T.tolist())
-    poly = [bk + ck - ak for ak, bk, ck in zip(a, b, c, strict=True)]
-    scale = max(map(abs, poly))
-    empty = np.array([])
-    if scale == 0:
-        return empty, empty, empty
-    while len(poly) > 1 and abs(poly[-1]) <= 1e-14 * scale:
-        poly = poly[1:-1]  # D is symmetric (c_-k = conj c_k): the degree drops at both ends
-    if len(poly) < 2:
-        return empty, empty, empty
-    z = _roots(poly)
-    log_modulus = np.abs(np.log(np.maximum(np.abs(z), 1e-300)))
-    zeros = np.sort(np.angle(z[log_modulus < _ON_CIRCLE]))
-    if zeros.size > 1:  # merge the two halves of a double zero (also across the seam)
-        gaps = np.diff(zeros, append=zeros[0] + TWO_PI)
-        keep = gaps > _MERGE
-        zeros = zeros[:1] if not keep.any() else zeros[np.roll(keep, 1)]
-    near = (log_modulus >= _ON_CIRCLE) & (log_modulus < _NEAR_CIRCLE)
-    return zeros, np.angle(z[near]), log_modulus[near]
+def _nearest_root(abc: tuple[float, float, float], guess: float) -> float:
+    """The root of A + B cos x + C sin x nearest to ``guess`` (returned near ``guess``)."""
+    plus, minus = ((root - guess + PI) % TWO_PI - PI for root in _roots_of(abc))
+    return guess + (plus if abs(plus) <= abs(minus) else minus)
 
 
-def _laurent_square(u0: float, u1: float, u2: float) -> list[complex]:
-    """(u0 + u1 cos x + u2 sin x)^2 as ascending coefficients in z = exp(ix), times z^2."""
-    p, q, r = complex(u1, u2) / 2, complex(u0), complex(u1, -u2) / 2
-    return [p * p, 2 * p * q, q * q + 2 * p * r, 2 * q * r, r * r]
+def _is_vertical(form: _Form, size: float, alpha: float) -> bool:
+    """Whether A = B = C = 0 at ``alpha`` (to 1e-7 of the size of E): e vanishes for every beta."""
+    a, b, c = _abc(form, alpha)
+    return abs(a) <= 1e-7 * size and abs(b) <= 1e-7 * size and abs(c) <= 1e-7 * size
 
 
-def _roots(ascending: list[complex]) -> NDArray[np.complex128]:
-    """The roots of a polynomial (ascending coefficients, nonzero leading one): companion eigenvalues."""
-    degree = len(ascending) - 1
-    companion = np.zeros((degree, degree), dtype=complex)
-    companion[1:, :-1] = np.eye(degree - 1)
-    companion[:, -1] = np.array(ascending[:-1]) / -ascending[-1]
-    return np.linalg.eigvals(companion)
+def _wrap(angle: float) -> float:
+    """``angle`` wrapped into (-pi, pi]."""
+    return PI - (PI - angle) % TWO_PI
 
 
-def _branch_points(form: Array, alpha: Array, sign: Array | float) -> Array:
-    """(alpha, phi + sign omega) for each alpha: the points of the curve above alpha."""
-    phi, omega, _ = _closed_form(_basis(alpha) @ form)
-    out = np.empty((alpha.size, 2))
-    out[:, 0] = alpha
-    out[:, 1] = phi + sign * omega
-    return out
-
-
-def _polish_node(form: Array, alpha: float) -> Array | None:
+def _polish_node(form: _Form, size: float, alpha: float) -> tuple[float, float] | None:
     """The crossing point (grad e = 0 on e = 0) at a double zero ``alpha`` of D, if there is one.
 
     The closed form only places it to ~1e-8 (a double root); Newton on grad e = 0 fixes that.
     """
-    point = _branch_points(form, np.array([alpha]), np.array([1.0]))[0]
-    size = np.abs(form).sum()
+    a, b = alpha, _roots_of(_abc(form, alpha))[0]
     for _ in range(8):
-        a, b = point
-        f = np.array([1.0, np.cos(a), np.sin(a)])
-        g = np.array([1.0, np.cos(b), np.sin(b)])
-        f1, g1 = np.array([0.0, -f[2], f[1]]), np.array([0.0, -g[2], g[1]])
-        f2, g2 = np.array([0.0, -f[1], -f[2]]), np.array([0.0, -g[1], -g[2]])
-        gradient = np.array([f1 @ form @ g, f @ form @ g1])
-        hessian = np.array([[f2 @ form @ g, f1 @ form @ g1], [f1 @ form @ g1, f @ form @ g2]])
-        if abs(np.linalg.det(hessian)) <= 1e-12 * size * size:
+        ca, sa, cb, sb = math.cos(a), math.sin(a), math.cos(b), math.sin(b)
+        f, f1, f2 = (1.0, ca, sa), (0.0, -sa, ca), (0.0, -ca, -sa)
+        g, g1, g2 = (1.0, cb, sb), (0.0, -sb, cb), (0.0, -cb, -sb)
+        grad_a, grad_b = _bilinear(form, f1, g), _bilinear(form, f, g1)
+        h_aa, h_ab, h_bb = _bilinear(form, f2, g), _bilinear(form, f1, g1), _bilinear(form, f, g2)
+        det = h_aa * h_bb - h_ab * h_ab
+        if abs(det) <= 1e-12 * size * size:
             return None
-        step = np.linalg.solve(hessian, gradient)
-        point = point - step
-        if np.abs(step).max() < 1e-15:
+        step_a, step_b = (h_bb * grad_a - h_ab * grad_b) / det, (h_aa * grad_b - h_ab * grad_a) / det
+        a, b = a - step_a, b - step_b
+        if max(abs(step_a), abs(step_b)) < 1e-15:
             break
-    f = np.array([1.0, np.cos(point[0]), np.sin(point[0])])
-    g = np.array([1.0, np.cos(point[1]), np.sin(point[1])])
-    moved = abs(np.mod(point[0] - alpha + PI, TWO_PI) - PI)
-    if abs(f @ form @ g) > 1e-14 * size or moved > 1e-5:
+    value = _bilinear(form, (1.0, math.cos(a), math.sin(a)), (1.0, math.cos(b), math.sin(b)))
+    if abs(value) > 1e-14 * size or abs(_wrap(a - alpha)) > 1e-5:
         return None
-    return point
+    return a, b
 
 
-def _sorted_unique(values: Array) -> Array:
-    values = np.sort(values)
-    return values[np.concatenate([[True], np.diff(values) > 0])]
+# --- The zeros of D: roots of a quartic in z = exp(i alpha) -------------------------------------
+
+def _discriminant_form(form: _Form) -> _Trig2:
+    """D = B^2 + C^2 - A^2 as (d0, d1 cos, d1 sin, d2 cos, d2 sin): the squares of the columns
+    u0 + u1 cos x + u2 sin x of E, with cos^2 = (1 + cos 2x) / 2 and so on."""
+    d = [0.0] * 5
+    for column, weight in ((0, -1.0), (1, 1.0), (2, 1.0)):
+        u0, u1, u2 = form[0][column], form[1][column], form[2][column]
+        for k, term in enumerate((u0 * u0 + (u1 * u1 + u2 * u2) / 2, 2 * u0 * u1, 2 * u0 * u2,
+                                  (u1 * u1 - u2 * u2) / 2, u1 * u2)):
+            d[k] += weight * term
+    return d[0], d[1], d[2], d[3], d[4]
 
 
-class _Piece:
-    """One closed loop (or one full-circle branch) of the curve, parametrised by theta in [0, 2 pi].
+def _discriminant(d: _Trig2, alpha: float) -> float:
+    return (d[0] + d[1] * math.cos(alpha) + d[2] * math.sin(alpha) + d[3] * math.cos(2 * alpha)
+            + d[4] * math.sin(2 * alpha))
 
-    ``ends``: exact beta for the loop's ends (alpha = lo at theta = 0, 2 pi; hi at theta = pi),
-    where these are crossing points of the curve.
+
+def _quadratic_roots(c0: complex, c1: complex, c2: complex) -> list[complex]:
+    """The roots of c2 z^2 + c1 z + c0 (c2 != 0), the larger one without cancellation."""
+    root = cmath.sqrt(c1 * c1 - 4 * c2 * c0)
+    if (c1.conjugate() * root).real < 0:
+        root = -root
+    q = -(c1 + root) / 2
+    return [q / c2, c0 / q] if q != 0 else [0j, 0j]
+
+
+def _cubic_root(a: complex, b: complex, c: complex) -> complex:
+    """One root of z^3 + a z^2 + b z + c (Cardano, with the larger of the two cube-root candidates)."""
+    p = b - a * a / 3
+    q = (2 * a * a - 9 * b) * a / 27 + c
+    root = cmath.sqrt(q * q / 4 + p * p * p / 27)
+    w = -q / 2 + root if abs(-q / 2 + root) >= abs(-q / 2 - root) else -q / 2 - root
+    if w == 0:
+        return -a / 3
+    u = w ** (1 / 3)
+    return u - p / (3 * u) - a / 3
+
+
+def _quartic_roots(c: list[complex]) -> list[complex]:
+    """The roots of ``sum(c[k] z^k)`` (ascending, ``c[4] != 0``): Ferrari, then Newton on each root.
+
+    The closed form is not backward stable (a large ``c[3] / c[4]`` costs digits in the shift), so
+    each root is polished by Newton on the quartic itself (and ``_polynomial_roots`` checks the
+    result). Simple roots come out to rounding; a double root, as from any method, to ~sqrt(eps).
+    """
+    inverse = 1 / c[4]
+    a, b, cc, d = c[3] * inverse, c[2] * inverse, c[1] * inverse, c[0] * inverse
+    # Depressed quartic y^4 + p y^2 + q y + r, z = y - a / 4.
+    p = b - 3 * a * a / 8
+    q = cc - a * b / 2 + a * a * a / 8
+    r = d - a * cc / 4 + a * a * b / 16 - 3 * a * a * a * a / 256
+    # Resolvent cubic m^3 - (p / 2) m^2 - r m + (p r / 2 - q^2 / 8): (y^2 + m)^2 = (s y - q / 2s)^2
+    # with s^2 = 2 m - p. Take the root m with the largest |s| (the others by deflation).
+    m = _cubic_root(-p / 2, -r, p * r / 2 - q * q / 8)
+    for other in _quadratic_roots(-r + (m - p / 2) * m, m - p / 2, 1 + 0j):
+        if abs(2 * other - p) > abs(2 * m - p):
+            m = other
+    s = cmath.sqrt(2 * m - p)
+    if s == 0:  # biquadratic (q = 0)
+        ys = [sign * cmath.sqrt(y2) for y2 in _quadratic_roots(r, p, 1 + 0j) for sign in (1, -1)]
+    else:
+        t = q / (2 * s)
+        ys = _quadratic_roots(m + t, -s, 1 + 0j) + _quadratic_roots(m - t, s, 1 + 0j)
+    return [_newton_polish(c, y - a / 4) for y in ys]
+
+
+def _polynomial_roots(ascending: list[complex]) -> list[complex]:
+    """The roots of a quadratic or a quartic (ascending coefficients, the leading one nonzero).
+
+    In closed form, checked by multiplying the roots back into the polynomial; where that check
+    fails (a widely spread quartic, with a leading coefficient ~1e-4 of the others or less,
+    defeats Ferrari's formula), by the eigenvalues of the companion matrix (numpy).
+    """
+    roots = _quadratic_roots(*ascending) if len(ascending) == 3 else _quartic_roots(ascending)
+    expanded = [ascending[-1]]  # ascending[-1] * prod(z - root), descending
+    for root in roots:
+        expanded = [*expanded, 0j]
+        for k in range(len(expanded) - 1, 0, -1):
+            expanded[k] -= root * expanded[k - 1]
+    scale = max(map(abs, ascending))
+    if max(abs(x - y) for x, y in zip(expanded, reversed(ascending), strict=True)) <= 1e-12 * scale:
+        return roots
+    degree = len(ascending) - 1
+    companion = np.zeros((degree, degree), dtype=complex)
+    companion[1:, :-1] = np.eye(degree - 1)
+    companion[:, -1] = np.array(ascending[:-1]) / -ascending[-1]
+    return np.linalg.eigvals(companion).tolist()
+
+
+def _newton_polish(c: list[complex], z: complex, iterations: int = 4) -> complex:
+    """Newton steps on ``sum(c[k] z^k)`` from ``z`` while they lower |p(z)| (and are not tiny)."""
+    c0, c1, c2, c3, c4 = c
+    best, best_value = z, math.inf
+    for _ in range(iterations):
+        value = (((c4 * z + c3) * z + c2) * z + c1) * z + c0
+        if abs(value) >= best_value:
+            break
+        best, best_value = z, abs(value)
+        slope = ((4 * c4 * z + 3 * c3) * z + 2 * c2) * z + c1
+        if value == 0 or slope == 0:
+            break
+        step = value / slope
+        z -= step
+        if abs(step) <= 1e-12 * abs(z):  # converged (quadratically): the step needs no check
+            return z
+    return best
+
+
+def _circle_zeros(d: _Trig2) -> tuple[list[float], list[tuple[float, float]]]:
+    """Real zeros of D(alpha) (merged, sorted), and near-real ones as (angle, width) pairs."""
+    one, two = complex(d[1], -d[2]) / 2, complex(d[3], -d[4]) / 2  # z^1, z^2 of D; z^-k: conjugates
+    poly = [two.conjugate(), one.conjugate(), complex(d[0]), one, two]  # z^2 D, ascending
+    scale = max(map(abs, poly))
+    if scale == 0:
+        return [], []
+    while len(poly) > 1 and abs(poly[-1]) <= 1e-14 * scale:
+        poly = poly[1:-1]  # D is symmetric (c_-k = conj c_k): the degree drops at both ends
+    if len(poly) < 3:
+        return [], []
+    roots = _polynomial_roots(poly)
+    zeros, near = [], []
+    for z in roots:
+        log_modulus = abs(math.log(max(abs(z), 1e-300)))
+        if log_modulus < _ON_CIRCLE:
+            zeros.append(cmath.phase(z))
+        elif log_modulus < _NEAR_CIRCLE:
+            near.append((cmath.phase(z), log_modulus))
+    return _merge_double_zeros(sorted(zeros)), near
+
+
+def _merge_double_zeros(zeros: list[float]) -> list[float]:
+    """Keep the first zero of each cluster closer than _MERGE (clusters may wrap across the seam)."""
+    if len(zeros) < 2:
+        return zeros
+    before = [zeros[-1] - TWO_PI, *zeros[:-1]]
+    return [z for z, b in zip(zeros, before, strict=True) if z - b > _MERGE] or zeros[:1]
+
+
+# --- The pieces of a curve ---------------------------------------------------------------------
+
+class _Piece(NamedTuple):
+    """One polyline before the seams are cut: ``alpha = lo + (hi - lo) (1 - cos theta) / 2`` and
+    ``beta = phi + sign omega``, theta in [0, pi]; a loop comes back with ``-sign`` for theta in
+    [pi, 2 pi]. ``start_beta`` / ``middle_beta``: exact beta at theta = 0 (and 2 pi) / at pi, where
+    that end of the loop is a crossing point (alpha = lo / hi is then the node's alpha).
     """
 
-    def __init__(self, form: Array, lo: float, hi: float, loop: bool, sign: float = 1.0,
-                 hints: tuple[Array, Array] | None = None,
-                 ends: tuple[float | None, float | None] = (None, None)) -> None:
-        self.form, self.lo, self.hi, self.loop, self.sign = form, lo, hi, loop, sign
-        self.hints, self.ends = hints, ends
-
-    def points(self, theta: Array) -> Array:
-        """The curve at ``theta`` (sorted, from 0 to 2 pi), beta unwrapped along it."""
-        if self.loop:
-            alpha = self.lo + (self.hi - self.lo) * (1 - np.cos(theta)) / 2
-            sign: Array | float = np.where(theta <= PI, 1.0, -1.0)
-        else:
-            alpha = self.lo + theta * (self.hi - self.lo) / TWO_PI
-            sign = self.sign
-        out = _branch_points(self.form, alpha, sign)
-        if self.loop:
-            start, middle = self.ends
-            if start is not None:
-                out[theta == 0, 1] = start
-                out[theta == TWO_PI, 1] = start
-            if middle is not None:
-                out[theta == PI, 1] = middle
-        steps = np.diff(out[:, 1])
-        out[1:, 1] = out[0, 1] + np.cumsum(steps - TWO_PI * np.round(steps / TWO_PI))  # unwrap
-        return out
-
-    def _theta_of(self, alpha: Array) -> Array:
-        if not self.loop:
-            return (alpha - self.lo) * TWO_PI / (self.hi - self.lo)
-        first = np.arccos(np.clip(1 - 2 * (alpha - self.lo) / (self.hi - self.lo), -1, 1))
-        return np.concatenate([first, TWO_PI - first])
-
-    def sample(self, spacing: float) -> Array:
-        theta = _FIRST_THETA  # 0, pi and 2 pi among them
-        fixed = [0.0, PI, TWO_PI] if self.loop else [0.0, TWO_PI]
-        if self.hints is not None and self.hints[0].size:
-            centres, widths = self.hints
-            offsets = np.array([-8, -4, -2, -1, -0.5, 0, 0.5, 1, 2, 4, 8])
-            shifted = np.mod(centres - self.lo, TWO_PI) + self.lo
-            dense = (shifted[:, None] + np.maximum(widths, 1e-6)[:, None] * offsets).ravel()
-            dense = dense[(dense > self.lo) & (dense < self.hi)]
-            theta = np.concatenate([theta, self._theta_of(dense)])
-            fixed += list(self._theta_of(shifted[(shifted > self.lo) & (shifted < self.hi)]))
-            theta = _sorted_unique(theta)
-        first = self.points(theta)
-        steps = np.hypot(*np.diff(first, axis=0).T)
-        length = np.concatenate([[0.0], np.cumsum(steps)])
-        count = int(np.clip(np.ceil(length[-1] / spacing), 16, 20000)) + 1
-        resampled = np.interp(np.linspace(0, length[-1], count), length, theta)
-        return self.points(_sorted_unique(np.concatenate([resampled, fixed])))
+    lo: float
+    hi: float
+    loop: bool
+    sign: float = 1.0
+    start_beta: float | None = None
+    middle_beta: float | None = None
 
 
-def _pieces(form: Array, spacing: float) -> tuple[list[_Piece], list[Array]]:
-    """The loops/branches of one curve and its degenerate parts (isolated points, vertical lines)."""
-    zeros, near, widths = _circle_zeros(form)
-    hints = (near, widths)
-    size = np.abs(form).sum()
-    extras: list[Array] = []
-    pieces: list[_Piece] = []
-    if zeros.size == 0:
-        abc = _basis(np.array([0.0])) @ form
-        if _closed_form(abc)[2][0] > 0:
-            pieces = [_Piece(form, -PI, PI, False, s, hints) for s in (1.0, -1.0)]
-        return pieces, extras
-    ends = np.append(zeros, zeros[0] + TWO_PI)
-    starts, stops = ends[:-1], ends[1:]
+def _pieces(form: Array, spacing: float) -> tuple[list[_Piece], list[tuple[float, float]], list[Array]]:
+    """The loops/branches of one curve, its near-crossings, and its degenerate parts (isolated
+    points, vertical lines) as finished polylines."""
+    rows = form.tolist()
+    size = sum(map(abs, rows[0] + rows[1] + rows[2]))
+    d = _discriminant_form(rows)
+    zeros, near = _circle_zeros(d)
+    if not zeros:
+        branches = [_Piece(-PI, PI, False, 1.0), _Piece(-PI, PI, False, -1.0)]
+        return (branches if _discriminant(d, 0.0) > 0 else []), near, []
+    count = len(zeros)
+    ends = [*zeros, zeros[0] + TWO_PI]
+    # exists[i]: D > 0 between zeros i and i + 1 (a loop there).
+    exists = [_discriminant(d, (ends[i] + ends[i + 1]) / 2) > 0 for i in range(count)]
     # A zero where A = B = C = 0 carries a whole vertical line: keep the loops' ends off it.
-    vertical = np.abs(_basis(zeros) @ form).max(axis=-1) <= 1e-7 * size
-    nudge = np.where(vertical, 1e-9, 0.0)
-    exists = _closed_form(_basis((starts + stops) / 2) @ form)[2] > 0
-    nodes: list[Array | None] = [None] * len(zeros)
-    for i in range(len(zeros)):
-        if exists[i] and exists[i - 1] and not vertical[i]:  # D touches 0 from above: a crossing
-            nodes[i] = _polish_node(form, zeros[i])
-    for i, (lo, hi, ok) in enumerate(zip(starts, stops, exists, strict=True)):
-        j = (i + 1) % len(zeros)
-        if not ok or hi - lo <= 2 * _MERGE:
+    vertical = [_is_vertical(rows, size, zero) for zero in zeros]
+    nodes = [_polish_node(rows, size, zeros[i]) if exists[i] and exists[i - 1] and not vertical[i]
+             else None for i in range(count)]  # D touches 0 from above: a crossing
+    pieces = []
+    for i in range(count):
+        j = (i + 1) % count
+        lo, hi = ends[i], ends[i + 1]
+        if not exists[i] or hi - lo <= 2 * _MERGE:
             continue
         start, end = nodes[i], nodes[j]
-        lo = lo + nudge[i] if start is None else start[0] + TWO_PI * np.round((lo - start[0]) / TWO_PI)
-        hi = hi - nudge[j] if end is None else end[0] + TWO_PI * np.round((hi - end[0]) / TWO_PI)
-        pieces.append(_Piece(form, lo, hi, True, hints=hints, ends=(
-            None if start is None else float(start[1]), None if end is None else float(end[1]))))
+        lo = lo + 1e-9 * vertical[i] if start is None else start[0] + TWO_PI * round((lo - start[0]) / TWO_PI)
+        hi = hi - 1e-9 * vertical[j] if end is None else end[0] + TWO_PI * round((hi - end[0]) / TWO_PI)
+        pieces.append(_Piece(lo, hi, True, 1.0, None if start is None else start[1],
+                             None if end is None else end[1]))
+    extras = []
     for i, zero in enumerate(zeros):
         if vertical[i]:  # the zero is double (1e-8 off): take it from the largest of A, B, C
-            column = form[:, np.argmax(np.abs(form[1:]).sum(axis=0))]
-            zero = _nearest_root(column, zero)
-            beta = np.linspace(-PI, PI, int(np.ceil(TWO_PI / spacing)) + 1)
-            extras.append(np.stack([np.full_like(beta, zero), beta], axis=-1))
+            column = max(range(3), key=lambda j: abs(rows[1][j]) + abs(rows[2][j]))
+            line_alpha = _wrap(_nearest_root((rows[0][column], rows[1][column], rows[2][column]), zero))
+            beta = np.linspace(-PI, PI, math.ceil(TWO_PI / spacing) + 1)
+            extras.append(np.stack([np.full_like(beta, line_alpha), beta], axis=-1))
         elif not exists[i] and not exists[i - 1]:  # D touches 0 from below: an isolated point
-            point = _branch_points(form, np.array([zero]), np.array([1.0]))[0]
-            extras.append(np.array([point, point]))
-    return pieces, extras
+            beta = _roots_of(_abc(rows, zero))[0]
+            extras.append(np.array([[_wrap(zero), _wrap(beta)]] * 2))
+    return pieces, near, extras
 
 
-def _seam_cells(points: Array) -> NDArray[np.int_]:
-    return np.floor((points + PI) / TWO_PI).astype(int)
+# --- Sampling all pieces at once ---------------------------------------------------------------
+
+class _Segments(NamedTuple):
+    """The segments of all pieces of a curve, in order: a segment is a theta interval [t0, t1] of
+    one piece on which the sign of omega is constant.
+
+    ``columns``: per segment ``(lo, hi - lo, sign)``, also as the (3, S) array ``table``; ``t1``,
+    ``min_steps``; ``opens``: True where the segment starts a piece (else it continues the previous
+    one and shares its first sample with the previous segment's last). ``grid``: the first-pass
+    thetas of each segment with their ``(1 - cos theta) / 2``; ``exact``: (segment, at its end?,
+    beta) where a sample is a polished node.
+    """
+
+    columns: list[tuple[float, float, float]]
+    table: Array
+    t1: list[float]
+    min_steps: list[int]
+    opens: list[bool]
+    grid: list[tuple[Array, Array]]
+    exact: list[tuple[int, bool, float]]
 
 
-def _cut(points: Array, form: Array) -> list[Array]:
-    """Cut an unwrapped polyline at the seams alpha, beta = (2k + 1) pi and fold it into the square."""
-    cells = _seam_cells(points)
-    crossing = np.flatnonzero((cells[1:] != cells[:-1]).any(axis=1))
-    if not crossing.size:  # the whole polyline lies in one cell
-        return [_fold(points, TWO_PI * cells[len(points) // 2])]
-    after, seam_points = _seam_points(points, cells, crossing, form)
-    joined = np.insert(points, after + 1, seam_points, axis=0)
-    cut = np.insert(np.zeros(len(points), dtype=bool), after + 1, True)
-    # Drop repeated points (a sample that was on a seam already), keeping the cut mark.
-    repeat = np.zeros(len(joined), dtype=bool)
-    repeat[1:] = np.abs(np.diff(joined, axis=0)).max(axis=1) < 1e-12
-    keep = ~repeat | cut
-    keep[np.flatnonzero(repeat & cut) - 1] = False
-    joined, cut = joined[keep], cut[keep]
-    bounds = [0, *np.flatnonzero(cut[1:-1]) + 1, len(joined) - 1]
+def _segments(pieces: list[_Piece], near: list[tuple[float, float]]) -> _Segments:
+    columns: list[tuple[float, float, float]] = []
+    t1s: list[float] = []
+    min_steps: list[int] = []
+    opens: list[bool] = []
+    grid: list[tuple[Array, Array]] = []
+    exact: list[tuple[int, bool, float]] = []
+    for piece in pieces:
+        edges = [0.0, PI, TWO_PI] if piece.loop else [0.0, PI]
+        dense: list[float] = []
+        for centre, width in near:  # a near-crossing: a sample there, dense first-pass samples around
+            centre = (centre - piece.lo) % TWO_PI + piece.lo
+            if piece.lo < centre < piece.hi:
+                edges += _thetas(piece, centre)
+            around = (centre + max(width, 1e-6) * offset for offset in _NEAR_OFFSETS)
+            dense += [theta for alpha in around if piece.lo < alpha < piece.hi
+                      for theta in _thetas(piece, alpha)]
+        if near:
+            edges = sorted(set(edges))
+        first = len(columns)
+        for t0, t1 in itertools.pairwise(edges):
+            columns.append((piece.lo, piece.hi - piece.lo, piece.sign if t1 <= PI else -piece.sign))
+            t1s.append(t1)
+            min_steps.append(max(math.ceil(_MIN_STEPS * (t1 - t0) / PI), 1))
+            opens.append(t0 == 0.0)
+            inside = [theta for theta in dense if t0 < theta < t1]
+            standard = _HALF_GRIDS.get((t0, t1))
+            grid.append(standard if standard is not None and not inside else
+                        _with_sin_squared(np.sort(np.concatenate([t0 + (t1 - t0) * _FIRST_GRID, inside]))))
+        if piece.start_beta is not None:
+            exact += [(first, False, piece.start_beta), (len(columns) - 1, True, piece.start_beta)]
+        if piece.middle_beta is not None:
+            exact.append((first + edges.index(PI) - 1, True, piece.middle_beta))
+    return _Segments(columns, np.array(columns).T, t1s, min_steps, opens, grid, exact)
+
+
+def _with_sin_squared(theta: Array) -> tuple[Array, Array]:
+    """(theta, sin^2(theta / 2)): sin^2(theta / 2) = t^2 / (1 + t^2), t = tan(theta / 2) (numpy's tan
+    is several times faster than its cos)."""
+    t = np.tan(0.5 * theta)
+    t *= t
+    return theta, t / (1.0 + t)
+
+
+def _thetas(piece: _Piece, alpha: float) -> list[float]:
+    """The thetas of ``piece`` at ``alpha`` (lo < alpha < hi): one per half."""
+    theta = math.acos(min(max(1 - 2 * (alpha - piece.lo) / (piece.hi - piece.lo), -1.0), 1.0))
+    return [theta, TWO_PI - theta] if piece.loop else [theta]
+
+
+def _powers(form: Array) -> Array:
+    """``(1 + u^2) (-A, B, C)`` as a quadratic in ``u = tan(alpha / 2)``: rows -A, B, C, columns the
+    coefficients of 1, u, u^2 (as ``(1 + u^2) (1, cos alpha, sin alpha) = (1 + u^2, 1 - u^2, 2 u)``)."""
+    constant, cosine, sine = form.tolist()
+    return np.array([[sign * (constant[j] + cosine[j]), sign * 2 * sine[j], sign * (constant[j] - cosine[j])]
+                     for j, sign in ((0, -1.0), (1, 1.0), (2, 1.0))])
+
+
+def _curve_points(powers: Array, params: Array, sin_squared: Array) -> tuple[Array, Array]:
+    """(alpha, beta) at ``sin_squared`` = sin^2(theta / 2) for per-sample ``params`` (rows lo,
+    hi - lo, sign, ...): ``alpha = lo + (hi - lo) sin^2(theta / 2)``, ``beta = phi + sign omega``.
+
+    Both with as few transcendental calls as possible: (A, B, C) is taken times ``1 + u^2`` (which
+    changes neither phi nor omega), a quadratic in ``u = tan(alpha / 2)``, and ``beta`` is one
+    angle, exp(i beta) ~ (B + i C)(-A + i sign sqrt D), so the samples cost one tan and one atan2.
+    """
+    alpha = params[0] + params[1] * sin_squared
+    u = np.empty((3, alpha.size))  # (1, u, u^2)
+    u[0] = 1.0
+    np.tan(0.5 * alpha, out=u[1])
+    np.multiply(u[1], u[1], out=u[2])
+    abc = powers @ u  # rows -A, B, C (OpenBLAS does a product this small on the calling thread)
+    root = np.sqrt(np.maximum(_DISCRIMINANT @ (abc * abc), 0.0))
+    root *= params[2]
+    minus_a, b, c = abc
+    return alpha, np.arctan2(b * root + c * minus_a, b * minus_a - c * root)
+
+
+def _sample(form: Array, segments: _Segments, spacing: float) -> tuple[Array, list[int]]:
+    """All pieces sampled at about ``spacing`` of arc length, beta unwrapped along each piece:
+    ((N, 2) points, the index where each piece starts).
+
+    Where a step comes out longer than ``_LONGEST`` spacings (a sharp turn the grid did not
+    resolve), the segment is sampled again from a grid refined by the samples just taken.
+    """
+    powers, grid = _powers(form), list(segments.grid)
+    for _ in range(_REFINEMENTS):
+        theta, params, begins, ends = _equal_arc(powers, segments, grid, spacing)
+        points = np.empty((theta.size, 2))
+        points[:, 0], points[:, 1] = _curve_points(powers, params, _with_sin_squared(theta)[1])
+        for index, at_end, node_beta in segments.exact:
+            points[ends[index] if at_end else begins[index], 1] = node_beta
+        starts = [begin for begin, opens in zip(begins, segments.opens, strict=True) if opens]
+        between = [start - 1 for start in starts[1:]]  # the steps from one piece to the next
+        step = points[1:] - points[:-1]
+        jumps = np.rint(step[:, 1] * (1 / TWO_PI))
+        jumps[between] = 0.0
+        step[:, 1] -= TWO_PI * jumps
+        points[1:, 1] -= TWO_PI * np.add.accumulate(jumps)  # unwrap beta along each piece
+        squares = step[:, 0] * step[:, 0] + step[:, 1] * step[:, 1]
+        squares[between] = 0.0
+        if squares.max() <= (_LONGEST * spacing) ** 2:
+            break
+        # Step i ends at sample i + 1: refine the segments those samples belong to.
+        long = np.flatnonzero(squares > (_LONGEST * spacing) ** 2) + 1
+        for index in set((np.searchsorted(begins, long, side="right") - 1).tolist()):
+            grid[index] = _with_sin_squared(np.union1d(grid[index][0], theta[begins[index]:ends[index] + 1]))
+    return points, starts
+
+
+def _equal_arc(powers: Array, segments: _Segments, grid: list[tuple[Array, Array]], spacing: float
+               ) -> tuple[Array, Array, list[int], list[int]]:
+    """Thetas at about ``spacing`` of arc length along each segment (a continuing one skips its first,
+    shared, sample): (theta, per-sample rows lo, hi - lo, sign, ..., each segment's first and last
+    sample). The arc length is measured on each segment's ``grid``."""
+    counts = [theta.size for theta, _ in grid]
+    theta = np.concatenate([theta for theta, _ in grid])
+    alpha, beta = _curve_points(powers, np.repeat(segments.table, counts, axis=1),
+                                np.concatenate([sin_squared for _, sin_squared in grid]))
+    d_beta = beta[1:] - beta[:-1]
+    d_beta -= TWO_PI * np.rint(d_beta * (1 / TWO_PI))
+    arc = np.empty(theta.size)
+    arc[0] = 0.0
+    np.hypot(alpha[1:] - alpha[:-1], d_beta, out=arc[1:])
+    lasts = [total - 1 for total in itertools.accumulate(counts)]
+    arc[[last + 1 for last in lasts[:-1]]] = 1.0  # a gap between segments: no interpolation across
+    np.add.accumulate(arc, out=arc)
+    at_ends = arc[[last - count + 1 for last, count in zip(lasts, counts, strict=True)] + lasts].tolist()
+    # Per segment (a few, in Python): samples at arc length base + per_step * k (k: index on the curve).
+    columns, samples, begins, ends = [], [], [], []
+    for s, (opens, column) in enumerate(zip(segments.opens, segments.columns, strict=True)):
+        arc_first, length = at_ends[s], at_ends[len(counts) + s] - at_ends[s]
+        steps = min(max(math.ceil(length / spacing), segments.min_steps[s]), _MAX_STEPS)
+        begin = ends[-1] + 1 if ends else 0
+        per_step = length / steps
+        columns.append((*column, arc_first - per_step * (begin - (not opens)), per_step))
+        samples.append(steps + opens)
+        begins.append(begin)
+        ends.append(begin + steps + opens - 1)
+    params = np.repeat(np.array(columns).T, samples, axis=1)
+    theta = np.interp(params[3] + params[4] * np.arange(params.shape[1]), arc, theta)
+    theta[ends] = segments.t1  # exact ends: the vertical tangents and nodes are samples
+    theta[[begin for begin, opens in zip(begins, segments.opens, strict=True) if opens]] = 0.0
+    return theta, params, begins, ends
+
+
+# --- Cutting at the seams ----------------------------------------------------------------------
+
+class _SeamPoint(NamedTuple):
+    """Where a polyline meets a seam between samples ``after`` and ``after + 1``: the point as the
+    end of one part (``closing``) and the start of the next (``opening``), both in the square;
+    ``on_sample``: the seam point is sample ``after`` (-1), ``after + 1`` (+1), or neither (0)."""
+
+    after: int
+    on_sample: int
+    closing: tuple[float, float]
+    opening: tuple[float, float]
+
+
+def _cut(points: Array, starts: list[int], form: Array) -> list[Array]:
+    """Cut unwrapped polylines (``points``, each starting at an index of ``starts``) at the seams
+    alpha, beta = (2k + 1) pi and fold the parts into the square: all polylines of a curve at once.
+
+    A sample in cell (i, j) of the lattice of seams, ``round(point / 2 pi)``, is shifted by
+    -2 pi (i, j); a seam point is folded once as the end of the part before it and once as the
+    start of the part after it.
+    """
+    cells = np.rint(points * (1 / TWO_PI))
+    folded = points - TWO_PI * cells
+    np.maximum(folded, -PI, out=folded)  # a sample a rounding error off [-pi, pi]
+    np.minimum(folded, PI, out=folded)
+    changed = cells[1:] != cells[:-1]
+    crossed = changed[:, 0] | changed[:, 1]
+    crossed[[start - 1 for start in starts[1:]]] = False  # from one piece to the next is no crossing
+    (crossing,) = crossed.nonzero()
+    seams = _seam_points(points, crossing, form.tolist()) if crossing.size else []
+    joined = np.empty((len(points) + 2 * len(seams), 2))
+    bounds: list[tuple[int, int]] = []  # of each part in joined
+    k = size = 0
+    for start, end in zip(starts, [*starts[1:], len(points)], strict=True):
+        low, begin = start, size
+        while k < len(seams) and seams[k].after < end:
+            seam = seams[k]
+            high = seam.after + (seam.on_sample != -1)
+            size += high - low
+            joined[size - (high - low):size] = folded[low:high]
+            joined[size] = seam.closing
+            bounds.append((begin, size + 1))
+            joined[size + 1] = seam.opening
+            begin, size, low = size + 1, size + 2, seam.after + 1 + (seam.on_sample == 1)
+            k += 1
+        joined[size:size + end - low] = folded[low:end]
+        size += end - low
+        bounds.append((begin, size))
+    return [part for begin, end in bounds if not _is_sliver(part := joined[begin:end])]
+
+
+def _is_sliver(part: Array) -> bool:
+    """Fewer than two points, or a few within 1e-7: left over where a seam point was projected
+    onto the curve next to a sample (or a corner) on the seam."""
+    return len(part) < 2 or (len(part) <= 4 and float(np.abs(np.diff(part, axis=0)).sum()) < 1e-7)
+
+
+def _seam_points(points: Array, crossing: NDArray[np.intp], form: _Form) -> list[_SeamPoint]:
+    """The seam points on the steps ``points[i] -> points[i + 1]`` for ``i`` in ``crossing``, in
+    order along the polylines (a step past a corner crosses two seams, ordered along it).
+
+    The crossing is interpolated, then its other coordinate is put on the curve in closed form (the
+    nearest root of A + B cos x + C sin x on that seam line): at most two per seam line, so a few
+    per curve, in plain Python.
+    """
     out = []
-    for start, stop in itertools.pairwise(bounds):
-        piece = joined[start:stop + 1]
-        if len(piece) < 2 or np.abs(np.diff(piece, axis=0)).sum() < 1e-7:
-            continue  # a sliver left over by a seam point that was projected onto the curve
-        # The piece lies in one cell: find it from a point strictly inside (off the seams).
-        mid = piece[len(piece) // 2] if len(piece) > 2 else piece.mean(axis=0)
-        out.append(_fold(piece, TWO_PI * _seam_cells(mid[None, :])[0]))
+    for after, (a, b) in zip(crossing.tolist(), points[crossing[:, None] + _STEP].tolist(), strict=True):
+        cell = [round(a[0] * (1 / TWO_PI)), round(a[1] * (1 / TWO_PI))]  # as _cut's np.rint
+        crossings = []
+        for axis in (0, 1):
+            cell_b = round(b[axis] * (1 / TWO_PI))
+            step = 1 if cell_b > cell[axis] else -1
+            for k in range(cell[axis], cell_b, step):
+                seam = (2 * max(k, k + step) - 1) * PI
+                t = min(max((seam - a[axis]) / (b[axis] - a[axis]), 0.0), 1.0)
+                crossings.append((t, axis, seam, step))
+        for t, axis, seam, step in sorted(crossings) if len(crossings) > 1 else crossings:
+            other = 1 - axis
+            guess = a[other] + t * (b[other] - a[other])
+            value = _nearest_root(_abc(form, seam) if axis == 0 else _abc_at_beta(form, seam), guess)
+            closing = _fold(value - TWO_PI * cell[other], axis, PI * step)
+            cell[axis] += step
+            opening = _fold(value - TWO_PI * cell[other], axis, -PI * step)
+            out.append(_SeamPoint(after, -1 if t == 0.0 else 1 if t == 1.0 else 0, closing, opening))
     return out
 
 
-def _seam_points(points: Array, cells: NDArray[np.int_], crossing: NDArray[np.intp], form: Array
-                 ) -> tuple[NDArray[np.intp], Array]:
-    """Where the polyline meets the seams between ``points[i]`` and ``points[i + 1]``, for each
-    ``i`` in ``crossing``: (the ``i`` of each seam point, the (E, 2) seam points), in order along
-    the polyline. The crossing is interpolated, then its other coordinate is put on the curve in
-    closed form (the nearest root of A + B cos x + C sin x on that seam line).
-    """
-    low = np.minimum(cells[crossing], cells[crossing + 1])
-    seams_per = np.abs(cells[crossing + 1] - cells[crossing]).ravel()  # per (crossing, axis)
-    group = np.repeat(np.arange(seams_per.size), seams_per)
-    within = np.arange(group.size) - np.repeat(np.cumsum(seams_per) - seams_per, seams_per)
-    after, axis = crossing[group // 2], group % 2
-    seam = (2 * (low.ravel()[group] + within) + 1) * PI
-    a, b = points[after], points[after + 1]
-    rows = np.arange(group.size)
-    t = np.clip((seam - a[rows, axis]) / (b[rows, axis] - a[rows, axis]), 0, 1)
-    order = np.lexsort((seam, axis, t, after))
-    after, axis, seam, rows = after[order], axis[order], seam[order], rows[: order.size]
-    seam_points = a[order] + t[order, None] * (b[order] - a[order])
-    seam_points[rows, axis] = seam
-    basis = _basis(seam)
-    abc = np.where((axis == 0)[:, None], basis @ form, basis @ form.T)  # e at alpha = seam / beta = seam
-    phi, omega, _ = _closed_form(abc)
-    guess = seam_points[rows, 1 - axis]
-    moves = np.mod(np.stack([phi + omega, phi - omega]) - guess + PI, TWO_PI) - PI
-    seam_points[rows, 1 - axis] = guess + np.where(np.abs(moves[0]) <= np.abs(moves[1]), moves[0], moves[1])
-    return after, seam_points
-
-
-def _fold(piece: Array, shift: Array) -> Array:
-    folded = piece - shift
-    folded[np.abs(folded - PI) < 1e-9] = PI
-    folded[np.abs(folded + PI) < 1e-9] = -PI
-    return np.clip(folded, -PI, PI)
+def _fold(other: float, axis: int, on_seam: float) -> tuple[float, float]:
+    """A seam point in the square: coordinate ``axis`` exactly ``on_seam`` (+-pi), the ``other``
+    one (already shifted) snapped onto a seam too where it is within 1e-9 of it (a corner)."""
+    other = PI if abs(other - PI) < 1e-9 else -PI if abs(other + PI) < 1e-9 else min(max(other, -PI), PI)
+    return (on_seam, other) if axis == 0 else (other, on_seam)
 
 
 def constraint_curve_polylines(geometry: Geometry, d: float, leg: int, spacing: float = SPACING) -> Polylines:
@@ -369,12 +661,9 @@ def constraint_curve_polylines(geometry: Geometry, d: float, leg: int, spacing: 
 @functools.lru_cache(maxsize=256)
 def _polylines(geometry: Geometry, d: float, leg: int, spacing: float) -> Polylines:
     form = _leg_form(geometry, d, leg)
-    pieces, extras = _pieces(form, spacing)
-    out: list[Array] = []
-    for piece in pieces:
-        out.extend(_cut(piece.sample(spacing), form))
-    for extra in extras:
-        out.extend(_cut(extra, form) if np.ptp(extra) > 0 else [np.clip(extra, -PI, PI)])
+    pieces, near, extras = _pieces(form, spacing)
+    out = _cut(*_sample(form, _segments(pieces, near), spacing), form) if pieces else []
+    out += extras
     for line in out:
         line.flags.writeable = False
     return tuple(out)

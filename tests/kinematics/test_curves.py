@@ -2,9 +2,13 @@
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from kinematics import Geometry, leg_lengths, model, preset, solve
+from kinematics import curves as curves_module
 from kinematics.curves import SPACING, constraint_curve_polylines, constraint_curves
+from tests.kinematics.strategies import angle, geometries
 
 PI = np.pi
 DEFAULT = preset("paper-default")
@@ -230,8 +234,12 @@ def test_fig6_rounded_d1_makes_the_red_crossing_a_near_crossing():
         # d1 is 3.7e-6 off: the branches turn away at ~sqrt(3.7e-6 * 2 d1 / e'') ~ 0.01 from the node.
         assert 0.002 < _distance_to(curves.curve1, node) < 0.02
         assert _arms(curves.curve1, node, 0.05) == 4
-        near = np.concatenate([line[np.hypot(*(line - node).T) < 0.05] for line in curves.curve1])
-        assert len(near) >= 20  # the sharp turns are sampled densely
+        inside = [np.hypot(*(line - node).T) < 0.05 for line in curves.curve1]
+        # The sharp turns are sampled densely: ~0.19 rad of curve inside, a sample per SPACING of it.
+        assert sum(int(mask.sum()) for mask in inside) >= 17
+        for line, mask in zip(curves.curve1, inside, strict=True):
+            steps = np.hypot(*np.diff(line, axis=0).T)[mask[1:] & mask[:-1]]
+            assert steps.size == 0 or steps.max() <= 1.5 * SPACING
 
 
 def test_constraint_curve_polylines_is_each_curve_of_constraint_curves():
@@ -315,3 +323,134 @@ def test_arguments_are_checked():
         constraint_curves(DEFAULT, 0.3, 0.25, solution=solve(DEFAULT, 0.314, 0.242))
     given = solve(DEFAULT, 0.314, 0.242)
     assert constraint_curves(DEFAULT, 0.314, 0.242, solution=given).intersections.shape == (4, 2)
+
+
+def _eigenvalue_roots(ascending):
+    """The roots of a polynomial by the eigenvalues of its companion matrix (numpy's way)."""
+    degree = len(ascending) - 1
+    companion = np.zeros((degree, degree), dtype=complex)
+    companion[1:, :-1] = np.eye(degree - 1)
+    companion[:, -1] = -np.asarray(ascending[:-1]) / ascending[-1]
+    return np.linalg.eigvals(companion)
+
+
+def _matched_distance(ours, theirs):
+    """The largest distance from a root of either set to the nearest of the other."""
+    ours, theirs = np.asarray(ours), np.asarray(theirs)
+    return max(np.abs(ours[:, None] - theirs[None]).min(axis=1).max(),
+               np.abs(theirs[:, None] - ours[None]).min(axis=1).max())
+
+
+def _random_quartic(rng, kind):
+    """(ascending coefficients, known roots or None): general, or of the shape z^2 D has (roots in
+    pairs z, 1 / conj z), with a double root on the unit circle, or with a tiny leading coefficient."""
+    if kind == "general":
+        return list(rng.normal(size=5) + 1j * rng.normal(size=5)), None
+    if kind == "small leading":
+        c = rng.normal(size=5) + 1j * rng.normal(size=5)
+        c[4] *= 1e-9
+        return list(c), None
+    on_circle = np.exp(1j * rng.uniform(-PI, PI, 2))
+    off = np.exp(rng.uniform(-1, 1) + 1j * rng.uniform(-PI, PI))
+    roots = {"reciprocal": [off, 1 / np.conj(off), *on_circle],
+             "double on circle": [on_circle[0], on_circle[0], off, 1 / np.conj(off)],
+             "near double": [on_circle[0], on_circle[0] * np.exp(1e-4j), off, 1 / np.conj(off)]}[kind]
+    scale = rng.uniform(0.1, 10) * np.exp(1j * rng.uniform(-PI, PI))
+    return list(np.poly(roots)[::-1] * scale), np.array(roots)
+
+
+QUARTICS = ["general", "small leading", "reciprocal", "double on circle", "near double"]
+
+
+@pytest.mark.parametrize("kind", QUARTICS)
+def test_quartic_roots_agree_with_numpy_eigenvalues(kind):
+    rng = np.random.default_rng(11)
+    for _ in range(300):
+        coefficients, known = _random_quartic(rng, kind)
+        coefficients = [complex(c) for c in coefficients]
+        ours = np.array(curves_module._polynomial_roots(coefficients))
+        assert ours.shape == (4,)
+        # The roots multiply back into the polynomial ...
+        expanded = np.poly(ours)[::-1] * coefficients[4]
+        assert np.abs(expanded - coefficients).max() < 1e-10 * np.abs(coefficients).max()
+        # ... and those near the unit circle (the ones used) are numpy's, to ~sqrt(eps) at a double
+        # root (either method) and to rounding otherwise.
+        theirs = _eigenvalue_roots(coefficients)
+        tolerance = 1e-6 if kind == "double on circle" else 1e-9
+        for reference in (theirs, known):
+            if reference is None:
+                continue
+            near = reference[np.abs(np.log(np.abs(reference))) < 0.5]
+            for root in near:
+                assert np.abs(ours - root).min() < tolerance
+            for root in ours[np.abs(np.log(np.abs(ours))) < 0.5]:
+                assert np.abs(reference - root).min() < tolerance
+
+
+def _zeros_by_eigenvalues(geometry, d, leg, on_circle):
+    """The real zeros of D by numpy's companion eigenvalues (the way this module used to): the
+    angles of the roots of z^2 D within ``on_circle`` of the unit circle (in log modulus)."""
+    form = curves_module._leg_form(geometry, d, leg)
+    d0, d1c, d1s, d2c, d2s = curves_module._discriminant_form(form.tolist())
+    one, two = complex(d1c, -d1s) / 2, complex(d2c, -d2s) / 2
+    roots = _eigenvalue_roots([two.conjugate(), one.conjugate(), complex(d0), one, two])
+    return np.sort(np.angle(roots[np.abs(np.log(np.abs(roots))) < on_circle]))
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
+@given(geometries(), angle, angle, st.sampled_from([0, 1]))
+def test_real_zeros_of_the_discriminant_agree_with_eigenvalues(geometry, alpha, beta, leg):
+    d = float(leg_lengths(geometry, alpha, beta)[leg])
+    ours, _ = curves_module._circle_zeros(curves_module._discriminant_form(
+        curves_module._leg_form(geometry, d, leg).tolist()))
+
+    def apart(a, b):  # around the circle
+        return np.abs(np.angle(np.exp(1j * (np.subtract.outer(a, b))))).reshape(len(a), len(b))
+
+    # Every zero found is one of numpy's; numpy's are all found (a double zero may come in two),
+    # away from the classification's edge (1e-6 of log modulus) where either may round either way.
+    if len(ours):
+        theirs = _zeros_by_eigenvalues(geometry, d, leg, 2e-6)
+        assert len(theirs) and apart(ours, theirs).min(axis=1).max() < 1e-7
+    theirs = _zeros_by_eigenvalues(geometry, d, leg, 0.5e-6)
+    if len(theirs):
+        assert len(ours) and apart(theirs, ours).min(axis=1).max() < 1e-5
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
+@given(geometries(), angle, angle, st.sampled_from([0, 1]), st.sampled_from([0.05, 0.02, 0.01]))
+def test_no_step_is_longer_than_one_and_a_half_spacings(geometry, alpha, beta, leg, spacing):
+    d = float(leg_lengths(geometry, alpha, beta)[leg])
+    lines = constraint_curve_polylines(geometry, d, leg, spacing)
+    steps = np.concatenate([np.hypot(*np.diff(line, axis=0).T) for line in lines])
+    assert steps.max() <= 1.5 * spacing
+    # ... and no more samples than the arc length needs (a few per piece for the exact ends).
+    assert len(steps) <= steps.sum() / spacing + 8 * len(lines) + 16
+    assert _residual(geometry, d, leg, np.concatenate(lines)).max() < 1e-12
+    assert np.abs(np.concatenate(lines)).max() <= PI
+
+
+@pytest.mark.parametrize(("name", "d", "leg"), [("paper-default", 0.314, 0), ("paper-default", 0.242, 1),
+                                                 ("paper-aligned-0", 0.3245, 1)])
+def test_a_coarse_first_pass_is_refined_until_no_step_is_too_long(name, d, leg):
+    geometry = preset(name)
+    form = curves_module._leg_form(geometry, d, leg)
+    pieces, near, _ = curves_module._pieces(form, SPACING)
+    segments = curves_module._segments(pieces, near)
+    coarse = [curves_module._with_sin_squared(np.linspace(theta[0], theta[-1], 5))
+              for theta, _ in segments.grid]
+    points, starts = curves_module._sample(form, segments._replace(grid=coarse), SPACING)
+    steps = np.hypot(*np.diff(points, axis=0).T)
+    steps[np.array(starts[1:], dtype=int) - 1] = 0.0  # from one piece to the next
+    assert steps.max() <= 1.5 * SPACING
+    assert curves_module._relative_residual(geometry, d, leg, points).max() < 1e-12
+
+
+@pytest.mark.parametrize("leg", [0, 1])
+def test_a_curve_through_a_corner_of_the_square_is_cut_at_both_seams(leg):
+    # e(pi, pi) = 0: a step of the polyline crosses alpha = pi and beta = pi at once.
+    d = float(leg_lengths(DEFAULT, PI, PI)[leg])
+    lines = constraint_curve_polylines(DEFAULT, d, leg)
+    _check_polylines(DEFAULT, d, leg, lines)
+    ends = np.concatenate([line[[0, -1]] for line in lines])
+    assert (np.abs(np.abs(ends) - PI).max(axis=1) < 1e-9).sum() >= 2
