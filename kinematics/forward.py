@@ -270,14 +270,15 @@ def tables(geometry: Geometry) -> Tables:
 
 
 def length_powers(d1sq: Array, d2sq: Array) -> Array:
-    """kron((1, d1^2, d1^4), (1, d2^2, d2^4)) per point, shape (N, 9)."""
-    out = np.empty((len(d1sq), 9))
-    out[:, 0] = 1.0
-    out[:, 1] = d2sq
-    out[:, 2] = d2sq * d2sq
-    out[:, 3:6] = out[:, 0:3] * d1sq[:, None]
-    out[:, 6:9] = out[:, 3:6] * d1sq[:, None]
-    return out
+    """kron((1, d1^2, d1^4), (1, d2^2, d2^4)) per point, shape (N, 9) (a transposed view: built
+    row by row, as numpy's arithmetic on columns three wide is several times slower)."""
+    out = np.empty((9, len(d1sq)))
+    out[0] = 1.0
+    out[1] = d2sq
+    np.multiply(d2sq, d2sq, out=out[2])
+    np.multiply(out[0:3], d1sq, out=out[3:6])
+    np.multiply(out[3:6], d1sq, out=out[6:9])
+    return out.T
 
 
 def _theta(x: CArray, y: CArray | None) -> tuple[Array, Array]:
@@ -295,6 +296,17 @@ def _theta(x: CArray, y: CArray | None) -> tuple[Array, Array]:
     real = np.arctan2(2.0 * u.real, yy - xx)
     imag = np.log((total + twice) / (total - twice))
     imag *= 0.5
+    return real, imag
+
+
+def _real_theta(x: Array, y: Array) -> tuple[Array, Array]:
+    """``_theta`` for real x, y: the same real part; the imaginary part is log(1) = 0, NaN where
+    |x|^2 + |y|^2 is 0 or not finite (as ``_theta`` has it)."""
+    yy, xx = np.square(y), np.square(x)
+    total = xx + yy
+    real = np.arctan2(2.0 * (x * y), yy - xx)
+    imag = np.zeros_like(real)
+    imag[~((total > 0) & (total < np.inf))] = np.nan
     return real, imag
 
 
@@ -319,23 +331,36 @@ class _Chunk:
     def __init__(self, tab: Tables, rotation: NDArray[np.intp], d1sq: Array, d2sq: Array) -> None:
         self.tab, self.d1sq, self.d2sq = tab, d1sq, d2sq
         self.c, self.s = _HALF_TURNS[rotation].T.copy()
+        self._factors = {np.dtype(float): (self.c, self.s, -self.s, d1sq, d2sq)}
 
-    def evaluate(self, w: CArray) -> None:
-        """num, den, their products and [P0, P1, P2, Q0, Q1, Q2] at w."""
+    def factors(self, dtype: np.dtype) -> tuple[NDArray[np.generic], ...]:
+        """(c, s, -s, d1^2, d2^2) per point in ``dtype``: numpy multiplies a complex array by a
+        float one through a casting buffer, about twice as slowly as by the same numbers as
+        complex."""
+        if dtype not in self._factors:
+            self._factors[dtype] = tuple(f.astype(dtype) for f in self._factors[np.dtype(float)])
+        return self._factors[dtype]
+
+    def evaluate(self, w: CArray | Array) -> None:
+        """num, den, their products and [P0, P1, P2, Q0, Q1, Q2] at w (complex or real)."""
+        c, s, minus_s, d1sq, d2sq = self.factors(w.dtype)
         self.w = w
-        self.num = w * self.c
-        self.num += self.s
-        self.den = w * -self.s
-        self.den += self.c
-        monomials = np.empty((3, *w.shape), dtype=complex)  # den^2, num den, num^2
+        self.num = w * c
+        self.num += s
+        self.den = w * minus_s
+        self.den += c
+        monomials = np.empty((3, *w.shape), dtype=w.dtype)  # den^2, num den, num^2
         np.multiply(self.den, self.den, out=monomials[0])
         np.multiply(self.num, self.den, out=monomials[1])
         np.multiply(self.num, self.num, out=monomials[2])
         self.monomials = monomials
-        # Real coefficients: one real matrix product on the interleaved (re, im) parts.
-        pq = (self.tab.homogeneous @ monomials.reshape(3, -1).view(float)).view(complex).reshape(6, *w.shape)
+        flat = monomials.reshape(3, -1)
+        if w.dtype == complex:  # real coefficients: one real product on the interleaved (re, im) parts
+            pq = (self.tab.homogeneous @ flat.view(float)).view(complex).reshape(6, *w.shape)
+        else:
+            pq = (self.tab.homogeneous @ flat).reshape(6, *w.shape)
         self.square_sum = monomials[0] + monomials[2]  # (1 + t_alpha^2) den^2
-        for leg, dsq in ((0, self.d1sq), (1, self.d2sq)):
+        for leg, dsq in ((0, d1sq), (1, d2sq)):
             length = self.square_sum * dsq
             pq[3 * leg] -= length
             pq[3 * leg + 2] -= length
@@ -352,17 +377,20 @@ class _Chunk:
         b2 -= q1 * p0
         return a1, b1, b2
 
-    def correct(self, w: CArray, rotated: Array) -> CArray:
+    def derivative(self, rotated: Array) -> Array:
+        """The coefficients (9, n) of the derivative of Res = (c^2 + s^2)^4 times the rotated Eq.
+        (3), ``rotated`` (n, 9) (ascending in w), C-ordered: a row of a transposed array is a
+        strided view, and numpy's arithmetic on it is several times slower."""
+        factor = (self.c * self.c + self.s * self.s) ** 4
+        return np.ascontiguousarray(rotated.T * (factor * np.arange(9.0)[:, None]))
+
+    def correct(self, w: CArray | Array, c: Array) -> CArray | Array:
         """One Newton step on the direct resultant b1^2 + a1 b2, with the derivative of the same
-        polynomial expanded, ``rotated`` (n, 9) (ascending in w)."""
+        polynomial expanded (``derivative``)."""
         self.evaluate(w)
         a1, b1, b2 = self.bezout()
         resultant = b1 * b1
         resultant += a1 * b2
-        factor = (self.c * self.c + self.s * self.s) ** 4
-        # The derivative's coefficients, C-ordered: a row of a transposed array is a strided view,
-        # and numpy's arithmetic on it is several times slower.
-        c = np.ascontiguousarray(rotated.T * (factor * np.arange(9.0)[:, None]), dtype=complex)
         slope = np.empty_like(w)
         slope[...] = c[8]
         for j in range(7, 0, -1):
@@ -372,9 +400,26 @@ class _Chunk:
             step = resultant / slope
         return np.where(np.isfinite(step), w - step, w)
 
-    def solve(self, w: CArray, rotated: Array) -> None:
+    def solutions(self, w: CArray, rotated: Array, real_rows: int) -> tuple[CArray, CArray, Array]:
+        """(alpha, beta, residual) at the roots w (width, n), from ``solve``, ``angles`` and
+        ``residual``. The first ``real_rows`` rows of w are real in every column (canonical order)
+        unless some imaginary part there is nonzero: they are worked on in float64, which gives
+        exactly the numbers complex arithmetic gives on a zero imaginary part, in about half the time."""
+        c = self.derivative(rotated)
+        if real_rows <= 0 or w[:real_rows].imag.any():
+            real_rows = 0
+        parts = []
+        for part in (w[:real_rows].real, w[real_rows:]):
+            if len(part):
+                self.solve(part, c if part.dtype == c.dtype else c.astype(part.dtype))
+                parts.append((*self.angles(), self.residual()))
+        if len(parts) == 1:
+            return parts[0]
+        return tuple(np.concatenate(column) for column in zip(*parts, strict=True))  # type: ignore[return-value]
+
+    def solve(self, w: CArray | Array, c: Array) -> None:
         """Correct w, then back-substitute: t_beta = x / y."""
-        self.evaluate(self.correct(w, rotated))
+        self.evaluate(self.correct(w, c))
         a1, b1, b2 = self.bezout()
         first = np.abs(a1) >= np.abs(b2)  # |a1| + |b1| >= |a2| + |b2|, as a2 = -b1
         self.x = np.where(first, b1, b2)
@@ -425,9 +470,10 @@ class _Chunk:
         return out
 
     def angles(self) -> tuple[CArray, CArray]:
+        theta = _theta if self.w.dtype == complex else _real_theta
         with np.errstate(all="ignore"):
-            a_re, a_im = _theta(self.num, self.den)
-            b_re, b_im = _theta(self.x, self.y)
+            a_re, a_im = theta(self.num, self.den)
+            b_re, b_im = theta(self.x, self.y)
         return _complex(a_re, a_im), _complex(b_re, b_im)
 
 
@@ -436,8 +482,8 @@ class _Chunk:
 # cell's run is solved from the roots of its parent cell's point; the coarsest cells' points are
 # solved cold (eigenvalues), and so is every row Newton's method cannot certify.
 _MORTON_BITS = 16
-CHUNK = 1024
-ROOT_CHUNK = 1024
+CHUNK = 2048
+ROOT_CHUNK = 2048
 _COLD_CELLS = 1024  # the coarsest level used has at least N / _COLD_CELLS cells
 POLISH_TOLERANCE = 1e-12
 
@@ -464,30 +510,30 @@ def spread_plan(d1: Array, d2: Array) -> tuple[NDArray[np.intp], list[tuple[NDAr
     codes = codes[order]
     levels: list[tuple[NDArray[np.intp], ...]] = []
     solved = np.zeros(n, dtype=bool)
-    previous_starts = previous_seeds = None
+    # Per position, the index of its cell at the previous level used (a running count of the cell
+    # starts: the same as a binary search of the starts, in one pass).
+    previous_cell = previous_seeds = None
     for level in range(1, _MORTON_BITS + 1):
         key = codes >> (2 * (_MORTON_BITS - level))
         starts = np.flatnonzero(key[1:] != key[:-1]) + 1
         count = len(starts) + 1
-        if previous_starts is None and count * _COLD_CELLS < n and level < _MORTON_BITS:
+        if previous_cell is None and count * _COLD_CELLS < n and level < _MORTON_BITS:
             continue
         starts = np.concatenate(([0], starts))
         ends = np.concatenate((starts[1:], [n]))
         seeds = (starts + ends - 1) // 2
-        if previous_starts is None:
-            parents = np.full(len(seeds), -1)
-        else:
-            parents = previous_seeds[np.searchsorted(previous_starts, seeds, side="right") - 1]
+        parents = np.full(len(seeds), -1) if previous_seeds is None else previous_seeds[previous_cell[seeds]]
         fresh = ~solved[seeds]
         levels.append((seeds[fresh], parents[fresh]))
         solved[seeds] = True
-        previous_starts, previous_seeds = starts, seeds
+        is_start = np.zeros(n, dtype=np.intp)
+        is_start[starts] = 1
+        previous_cell, previous_seeds = np.cumsum(is_start) - 1, seeds
         if 2 * count >= n:
             break
     rest = np.flatnonzero(~solved)
     if rest.size:
-        parents = previous_seeds[np.searchsorted(previous_starts, rest, side="right") - 1]
-        levels.append((rest, parents))
+        levels.append((rest, previous_seeds[previous_cell[rest]]))  # type: ignore[index]
     return order, levels
 
 
@@ -514,7 +560,8 @@ def spread_roots(tab: Tables, d1: Array, d2: Array, skip: NDArray[np.bool_],
     """Roots in w of Eq. (3) at points already in ``spread_plan`` order (its ``levels`` index
     them): ``roots`` (N, 8) in canonical order (``polynomial.canonical``; NaN where ``skip``) with
     their ``pairs``, ``rotated`` (N, 9) the polynomials in w, ``rotation`` (index into
-    ROTATIONS), ``cold`` (solved by eigenvalues), and ``stats``."""
+    ROTATIONS), ``close`` (solved by eigenvalues, with two roots within 1e-6 of each other: see
+    ``_close_roots``), and ``stats``."""
     n = len(d1)
     # Every row not skipped is written by some level: only the skipped ones need filling.
     roots = np.empty((n, 8), dtype=complex)
@@ -523,7 +570,7 @@ def spread_roots(tab: Tables, d1: Array, d2: Array, skip: NDArray[np.bool_],
     rotated = np.empty((n, 9))
     rotated[skip] = 1.0
     rotation = np.zeros(n, dtype=np.int8)
-    solved_cold = np.zeros(n, dtype=bool)
+    close = np.zeros(n, dtype=bool)
     stats = {"cold": 0, "warm": 0, "certified": 0}
 
     def cold(rows: NDArray[np.intp]) -> None:
@@ -531,8 +578,9 @@ def spread_roots(tab: Tables, d1: Array, d2: Array, skip: NDArray[np.bool_],
             block = rows[start : start + ROOT_CHUNK]
             candidates = _candidates(tab, d1[block], d2[block])
             roots[block], pairs[block], rot = _cold(candidates)
-            rotation[block], solved_cold[block] = rot, True
-            rotated[block] = _pick(candidates, rot)
+            rotation[block], rotated[block] = rot, _pick(candidates, rot)
+            # Certified rows have distinct roots; these may have a double one.
+            close[block] = _close_roots(roots[block].T)
         stats["cold"] += len(rows)
 
     for seeds, parents in levels:
@@ -560,12 +608,13 @@ def spread_roots(tab: Tables, d1: Array, d2: Array, skip: NDArray[np.bool_],
             stats["warm"] += len(rows)
             stats["certified"] += int(ok.sum())
             failed.append(rows[~ok])
-        # The rows Newton could not certify (about 2% on a fine grid), pooled, by eigenvalues:
-        # at ~10 us a row, cheaper than any vectorized rescue tried (Aberth's iteration).
+        # The rows Newton could not certify (about 3.5% on a fine grid), pooled, by eigenvalues:
+        # at ~10 us a row, cheaper than any vectorized rescue tried (Aberth's iteration, or
+        # Newton's from the parent's roots with one pair moved across the real axis).
         if failed:
             cold(np.concatenate(failed))
     return {"roots": roots, "pairs": pairs, "rotated": rotated, "rotation": rotation,
-            "cold": solved_cold, "stats": stats}  # type: ignore[dict-item]
+            "close": close, "stats": stats}  # type: ignore[dict-item]
 
 
 def batch_solutions(geometry: Geometry, d1: Array, d2: Array, self_motion_tolerance: float,
@@ -593,14 +642,15 @@ def batch_solutions(geometry: Geometry, d1: Array, d2: Array, self_motion_tolera
         d1sq, d2sq = d1[rows] ** 2, d2[rows] ** 2
         k = np.matmul(length_powers(d1sq, d2sq), tab.characteristic.T, out=coefficients[rows])
         size = (biquadratic_size[0] + 4 * d1sq) * (biquadratic_size[1] + 4 * d2sq)
-        self_motion[rows] = np.abs(k).max(axis=1) <= self_motion_tolerance * size**2
+        # (numpy's reduction along a short inner axis is slow: rows of the transposed view instead)
+        self_motion[rows] = reduce_rows(np.maximum, np.abs(k).T) <= self_motion_tolerance * size**2
     # The spread works on the points sorted along the Z curve (positions), results go back by order.
     order, levels = spread_plan(d1, d2)
     s1, s2 = d1[order], d2[order]
     spread = spread_roots(tab, s1, s2, self_motion[order], levels)
-    roots, pairs, rotated, rotation, solved_cold = (
-        spread[key] for key in ("roots", "pairs", "rotated", "rotation", "cold"))
+    roots, pairs, rotated, rotation = (spread[key] for key in ("roots", "pairs", "rotated", "rotation"))
     suspect = np.zeros(n, dtype=bool)
+    suspect[order] = spread["close"]
     # Rows with as many complex pairs together (one width per chunk), else in Z order.
     by_structure = np.argsort(-pairs, kind="stable")
     for start in range(0, n, CHUNK):
@@ -609,18 +659,14 @@ def batch_solutions(geometry: Geometry, d1: Array, d2: Array, self_motion_tolera
         structure = pairs[positions]
         width = 8 - int(structure.min())  # the representatives of each row (see ``canonical``)
         chunk = _Chunk(tab, rotation[positions].astype(np.intp), s1[positions] ** 2, s2[positions] ** 2)
-        cold = np.flatnonzero(solved_cold[positions])
         # (``take`` gathers rows several times faster than fancy indexing.)
         chunk_roots = roots.take(positions, axis=0)
-        if cold.size:  # certified rows have distinct roots; the others may have a double one
-            suspect[rows[cold]] = _close_roots(chunk_roots[cold].T)
-        chunk.solve(np.ascontiguousarray(chunk_roots[:, :width].T), rotated.take(positions, axis=0))
-        res = chunk.residual()
-        a, b = chunk.angles()
+        a, b, res = chunk.solutions(np.ascontiguousarray(chunk_roots[:, :width].T),
+                                    rotated.take(positions, axis=0), 8 - 2 * int(structure.max()))
         alpha[rows] = expand(a, structure).T
         beta[rows] = expand(b, structure).T
         residual[rows] = expand(res, structure, conjugate=False).T
-    bad = np.flatnonzero(~(residual <= POLISH_TOLERANCE).all(axis=1) & ~self_motion)
+    bad = np.flatnonzero(~(reduce_rows(np.maximum, residual.T) <= POLISH_TOLERANCE) & ~self_motion)
     if bad.size:
         with np.errstate(all="ignore"):
             pa, pb, _ = newton_polish(geometry, d1[bad], d2[bad], alpha[bad], beta[bad], 3)

@@ -6,9 +6,10 @@ when all eight are simple and well conditioned, as at most points, it returns ea
 
 * **Repair.** Where the back-substitution for t_beta is ill-conditioned (the two quadratics in
   t_beta are nearly proportional, so the Bezout kernel is noise), each root of either quadratic
-  is tried and the one that best satisfies Eqs. (1)-(2) is polished. Two roots of Eq. (3) that
-  polished onto the same *regular* solution (|det J| far from zero) have the same alpha and
-  different beta: they are given the two roots of the quadratic.
+  is tried and the one that best satisfies Eqs. (1)-(2) is polished. Two roots of Eq. (3) on the
+  same *simple* solution (resolved to ``error_bound`` <= ``SIMPLE_BOUND``, see below) have the same
+  alpha and different beta: they are given the two roots of the quadratic (``_split_shared_alpha``,
+  run whenever two solutions are close: the Bezout row may look sound there).
 * **Multiplicity.** A root of multiplicity m, computed in float64, spreads over about eps^(1/m)
   (1.5e-8 for m = 2, 6e-6 for m = 3). Alpha comes from the roots of Eq. (3), so m coalesced
   solutions agree in alpha to ``SPREAD * eps**(1/m) * size`` (max-norm over complex alpha, real
@@ -16,16 +17,34 @@ when all eight are simple and well conditioned, as at most points, it returns ea
   kernel of J points along beta (as at the paper's cusps) a small error in alpha becomes a large
   one in beta: there the members spread up to ~2e-3 in beta. So m solutions are one m-fold
   solution when their alpha diameter is within that bound and either their beta diameter is too,
-  or it is within ``BETA_SPREAD * size`` and their centroid (the well-conditioned estimate of a
-  cluster) is a singular solution: residual <= ``CENTROID_RESIDUAL``, |det J| / |J|^2 <=
-  ``CENTROID_DET``. Two simple solutions closer than the alpha bound cannot be told from a
-  multiple one in float64; two farther apart in alpha are never merged.
+  or it is within ``BETA_SPREAD * size``, their centroid (the well-conditioned estimate of a
+  cluster) is a singular solution (residual <= ``CENTROID_RESIDUAL``, |det D J| <=
+  ``CENTROID_DET``) and they have genuinely coalesced (below). Two simple solutions closer than
+  the alpha bound in both angles cannot be told from a multiple one in float64; two farther
+  apart in alpha are never merged. The cluster is reported at its centroid, real when its
+  imaginary parts are within the alpha bound or the cluster's own diameter (its conjugate, an
+  m-fold solution of the real equations too, is then within the cluster's spread: the two are
+  one, real).
+* **Coalescence.** D J is J with each row divided by the size of its equation's terms (the scale
+  of ``forward.residuals``): entries of at most ~1, the same for the geometry scaled by any
+  factor, and a leg at an extreme length (a row of J vanishing) makes it singular, as it is,
+  rather than being divided back to size one. ``error_bound`` = ||(D J)^-1|| (residual + eps) is
+  how far a member may be from the solution it approximates, to first order. The members of an
+  m-fold solution are each about as uncertain as the cluster is wide (x^m = eps has roots
+  eps^(1/m) apart, each with the bound eps^(1/m) / m: diameter / bound ~ 2m, measured <= 3.5 at
+  the paper's cusps and folds), whereas simple solutions delta apart near a fold have bounds of
+  ~eps / delta, a ratio growing like delta^2 / eps (7e4 for two solutions 2e-5 apart on one
+  alpha). So a cluster must have its diameter within ``COALESCENCE`` = SPREAD^2 times its
+  members' largest bound: simple solutions are resolved down to ~SPREAD sqrt(eps) apart, the
+  alpha bound's limit. (The centroid alone cannot tell: between two simple solutions on either
+  side of a singular curve it may sit on the curve itself.)
 * **Self-motion.** When Eq. (3) vanishes identically (all k_j below ``SELF_MOTION_TOLERANCE``
   relative to the scale |p|^2 |q|^2 of the resultant's terms), see ``self_motion``.
 """
 
 from __future__ import annotations
 
+import cmath
 import itertools
 import math
 from dataclasses import dataclass, field
@@ -38,6 +57,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from kinematics import forward, model
 from kinematics.geometry import Geometry, GeometryError
+from kinematics.polynomial import reduce_rows
 from kinematics.self_motion import SelfMotion, solve_self_motion
 
 Status = Literal["regular", "singular", "self-motion"]
@@ -46,6 +66,10 @@ SPREAD = 10.0
 BETA_SPREAD = 1e-2
 CENTROID_RESIDUAL = 1e-6
 CENTROID_DET = 1e-5
+# A cluster's diameter over its members' largest ``error_bound``: ~2m for an m-fold solution.
+COALESCENCE = SPREAD**2
+# A solution float64 resolves this well is simple (see ``_split_shared_alpha``).
+SIMPLE_BOUND = EPS**0.5 / SPREAD
 # Clusters of up to this many solutions are looked for (the alpha bound grows with m).
 MAX_MULTIPLICITY = 4
 # Solutions this far from the real axis whose residual stays above RESIDUAL_AT_INFINITY are
@@ -148,11 +172,36 @@ def _cluster(alpha: NDArray[np.complex128], beta: NDArray[np.complex128],
     return [g for g in groups if g]
 
 
-def _relative_det(geometry: Geometry, alpha: complex, beta: complex) -> float:
-    j = model.jacobian(geometry, alpha, beta)
-    det = abs(j[0, 0] * j[1, 1] - j[0, 1] * j[1, 0])
-    rows = np.linalg.norm(j[0]) * np.linalg.norm(j[1])
-    return float(det / rows) if rows > 0 else 0.0
+def _scaled_jacobian(geometry: Geometry, d1: float, d2: float, alpha: complex, beta: complex
+                     ) -> NDArray[np.complex128]:
+    """J of Eq. (4) with row i divided by the size of e_i's terms, the scale of ``forward.residuals``.
+
+    Its entries are at most ~1 (a term's derivative is bounded by the term for real angles), so
+    |det| is singularity relative to the Jacobian's scale; unlike dividing by the rows' own norms,
+    it does not blow a vanishing row (a leg at an extreme length) back up to size one.
+    """
+    forms = np.abs(model.trig_forms(geometry))
+    f = np.array([1.0, abs(cmath.cos(alpha)), abs(cmath.sin(alpha))])
+    g = np.array([1.0, abs(cmath.cos(beta)), abs(cmath.sin(beta))])
+    scale = np.array([f @ forms[0] @ g + d1 * d1, f @ forms[1] @ g + d2 * d2])
+    return model.jacobian(geometry, alpha, beta) / scale[:, None]
+
+
+def _scaled_det(j: NDArray[np.complex128]) -> float:
+    return float(abs(j[0, 0] * j[1, 1] - j[0, 1] * j[1, 0]))
+
+
+def error_bound(geometry: Geometry, d1: float, d2: float, alpha: complex, beta: complex) -> float:
+    """First-order bound on the distance (max-norm, radians) from (alpha, beta) to the solution it
+    approximates: ||(D J)^-1|| (residual + EPS), D J the ``_scaled_jacobian``, the residual that of
+    ``forward.residuals`` in the same scale (EPS: evaluating e_i rounds at that level). It is the
+    size of the Newton correction a backward error of that size can call for; infinite where J is
+    singular."""
+    j = _scaled_jacobian(geometry, d1, d2, alpha, beta)
+    det = _scaled_det(j)
+    residual = float(np.ravel(forward.residuals(geometry, d1, d2, alpha, beta))[0])
+    inverse_norm = max(abs(j[1, 1]) + abs(j[0, 1]), abs(j[1, 0]) + abs(j[0, 0]))
+    return inverse_norm / det * (residual + EPS) if det > 0 else math.inf
 
 
 def _angle_distances(angle: NDArray[np.complex128]) -> NDArray[np.float64]:
@@ -184,7 +233,13 @@ def multiplicity_groups(geometry: Geometry, d1: float, d2: float, alpha: NDArray
             return False
         a, b = _centroid(alpha[list(members)]), _centroid(beta[list(members)])
         residual = float(np.ravel(forward.residuals(geometry, d1, d2, a, b))[0])
-        return residual <= CENTROID_RESIDUAL and _relative_det(geometry, a, b) <= CENTROID_DET
+        if residual > CENTROID_RESIDUAL or _scaled_det(
+                _scaled_jacobian(geometry, d1, d2, a, b)) > CENTROID_DET:
+            return False
+        # Genuine coalescence: no member is a resolved simple solution (see the module docstring).
+        diameter = max(da[index].max(), spread_beta)
+        return diameter <= COALESCENCE * max(error_bound(geometry, d1, d2, alpha[i], beta[i])
+                                             for i in members)
 
     linked = (da <= SPREAD * EPS ** (1 / MAX_MULTIPLICITY) * size) & (db <= BETA_SPREAD * size)
     np.fill_diagonal(linked, False)
@@ -246,9 +301,8 @@ def _polish_one(geometry: Geometry, d1: float, d2: float, alpha: complex,
 
 def _repair(geometry: Geometry, d1: float, d2: float, alpha: NDArray[np.complex128],
             beta: NDArray[np.complex128], residual: NDArray[np.float64],
-            route: NDArray[np.float64]) -> list[list[int]]:
-    """Alternative routes for t_beta, in place (see the module docstring); returns the clusters
-    of the repaired solutions."""
+            route: NDArray[np.float64]) -> None:
+    """Alternative routes for t_beta, in place (see the module docstring)."""
     bad = [int(i) for i in np.flatnonzero((route < ROUTE_TOLERANCE) | (residual > RESIDUAL_TOLERANCE))]
     while bad:
         # Roots of Eq. (3) that share alpha (a double root) are solutions with distinct beta: give
@@ -268,11 +322,21 @@ def _repair(geometry: Geometry, d1: float, d2: float, alpha: NDArray[np.complex1
             res, a, b = found[min(k, len(found) - 1)]
             if res < residual[j]:
                 alpha[j], beta[j], residual[j] = a, b, res
-    # Two roots of Eq. (3) on one regular solution: same alpha, the other beta is missing.
-    groups = _cluster(alpha, beta)
-    changed = False
-    for group in groups:
-        if len(group) < 2 or _relative_det(geometry, alpha[group[0]], beta[group[0]]) < 1e-3:
+
+
+def _split_shared_alpha(geometry: Geometry, d1: float, d2: float, alpha: NDArray[np.complex128],
+                        beta: NDArray[np.complex128], residual: NDArray[np.float64]) -> None:
+    """Two roots of Eq. (3) on one simple solution: they share alpha, and the back-substitution
+    (or the repair) gave both the same beta; the other beta is missing. In place.
+
+    Simple: float64 resolves it to ``error_bound`` <= ``SIMPLE_BOUND``, far below what the members
+    of a multiple solution have (eps^(1/m) / m >= 7e-9 for m >= 2). The Bezout route may look
+    sound there (a double root of Eq. (3) makes it only nearly degenerate), so this runs whenever
+    two solutions are close.
+    """
+    for group in _cluster(alpha, beta):
+        if len(group) < 2 or not error_bound(geometry, d1, d2, alpha[group[0]], beta[group[0]]) <= (
+                SIMPLE_BOUND):
             continue
         taken = [beta[group[0]]]
         for i in group[1:]:
@@ -281,9 +345,7 @@ def _repair(geometry: Geometry, d1: float, d2: float, alpha: NDArray[np.complex1
                 if res <= RESIDUAL_TOLERANCE and all(_wrapped_distance(b, t) > 1e-6 for t in taken):
                     alpha[i], beta[i], residual[i] = a, b, res
                     taken.append(b)
-                    changed = True
                     break
-    return _cluster(alpha, beta) if changed else groups
 
 
 def _order(alpha: NDArray[np.complex128], beta: NDArray[np.complex128],
@@ -328,7 +390,9 @@ def solve(geometry: Geometry, d1: float, d2: float) -> ForwardSolution:
     residual, route = np.array(residual), np.array(route)
     if ((route < ROUTE_TOLERANCE) | (residual > RESIDUAL_TOLERANCE)).any():
         _repair(geometry, d1, d2, alpha, beta, residual, route)
+    _split_shared_alpha(geometry, d1, d2, alpha, beta, residual)
     groups = multiplicity_groups(geometry, d1, d2, alpha, beta)
+    size = 1 + float(np.hypot(np.abs(alpha).max(), np.abs(beta).max()))
     multiplicity = np.ones(8, dtype=int)
     real = np.zeros(8, dtype=bool)
     for group in groups:
@@ -342,7 +406,10 @@ def solve(geometry: Geometry, d1: float, d2: float) -> ForwardSolution:
             continue
         # A cluster is one solution, at its centroid (far better conditioned than its members).
         a, b = _centroid(alpha[group]), _centroid(beta[group])
-        spread = SPREAD * EPS ** (1 / len(group))
+        # Real when its conjugate, an m-fold solution too, is within the float64 spread of an
+        # m-fold solution (the bound of ``multiplicity_groups``) or the cluster's own diameter.
+        spread = max(SPREAD * EPS ** (1 / len(group)) * size,
+                     float(_distances(alpha[group], beta[group]).max()))
         is_real = max(abs(a.imag), abs(b.imag)) <= spread
         if is_real:
             a, b = complex(a.real), complex(b.real)
@@ -545,7 +612,10 @@ def solve_batch(geometry: Geometry, d1s: ArrayLike, d2s: ArrayLike,
         suspect[rows] = forward.batch_solutions(
             geometry, d1s[rows], d2s[rows], SELF_MOTION_TOLERANCE,
             (alpha[rows], beta[rows], residual[rows], coefficients[rows], self_motion[rows]))["suspect"]
-    for i in np.flatnonzero((suspect | ~(residual <= BATCH_TOLERANCE).all(axis=1)) & ~self_motion):
+    # (a NaN residual is not <= the tolerance either way; the rows of the transposed view are
+    # reduced, as numpy's reduction along a short inner axis is slow)
+    unsettled = ~(reduce_rows(np.maximum, residual.T) <= BATCH_TOLERANCE)
+    for i in np.flatnonzero((suspect | unsettled) & ~self_motion):
         single = solve(geometry, d1s[i], d2s[i])
         if len(single.alpha) == 8:
             alpha[i], beta[i], residual[i] = single.alpha, single.beta, single.residual

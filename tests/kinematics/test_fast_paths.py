@@ -259,6 +259,24 @@ def test_newton_in_real_arithmetic_for_real_roots_agrees_with_complex_iteration(
         np.testing.assert_allclose(np.sort_complex(split), np.sort_complex(roots), atol=1e-8)
 
 
+def test_batch_back_substitution_in_real_arithmetic_is_the_complex_one():
+    # ``_Chunk.solutions`` works on the real roots in float64: the same numbers as complex128.
+    rng = np.random.default_rng(16)
+    d1, d2 = rng.uniform(0.2, 0.4, 500), rng.uniform(0.15, 0.35, 500)
+    tab = forward.tables(DEFAULT)
+    candidates = forward._candidates(tab, d1, d2)
+    rotation = polynomial.best_rotation(candidates)
+    rotated = forward._pick(candidates, rotation)
+    roots, pairs = polynomial.canonical(polynomial.companion_roots(rotated))
+    for structure in np.unique(pairs):
+        rows = np.flatnonzero(pairs == structure)
+        w = np.ascontiguousarray(roots[rows, : 8 - structure].T)
+        results = [forward._Chunk(tab, rotation[rows], d1[rows] ** 2, d2[rows] ** 2).solutions(
+            w, rotated[rows], real_rows) for real_rows in (8 - 2 * structure, 0)]
+        for split, complex_only in zip(*results, strict=True):
+            np.testing.assert_array_equal(split, complex_only)
+
+
 def test_self_motion_prefilter_never_hides_self_motion():
     # solve skips the exact self-motion test when max |k_j| exceeds the tolerance times an upper
     # bound of the resultant's scale: the bound must hold everywhere.
