@@ -330,6 +330,8 @@ class _Piece(NamedTuple):
     ``beta = phi + sign omega``, theta in [0, pi]; a loop comes back with ``-sign`` for theta in
     [pi, 2 pi]. ``start_beta`` / ``middle_beta``: exact beta at theta = 0 (and 2 pi) / at pi, where
     that end of the loop is a crossing point (alpha = lo / hi is then the node's alpha).
+    ``split``: the loop's far end (alpha = hi) lies on a vertical line of the curve, where its two
+    halves end at different beta: they are two polylines, not joined across that line.
     """
 
     lo: float
@@ -338,6 +340,14 @@ class _Piece(NamedTuple):
     sign: float = 1.0
     start_beta: float | None = None
     middle_beta: float | None = None
+    split: bool = False
+
+
+def _vertical_line(rows: _Form, zero: float) -> float:
+    """The alpha of the vertical line near the double zero ``zero`` of D: the root of the largest of
+    A, B, C (a simple root) nearest to it."""
+    column = max(range(3), key=lambda j: abs(rows[1][j]) + abs(rows[2][j]))
+    return _nearest_root((rows[0][column], rows[1][column], rows[2][column]), zero)
 
 
 def _pieces(form: Array, spacing: float) -> tuple[list[_Piece], list[tuple[float, float]], list[Array]]:
@@ -351,11 +361,15 @@ def _pieces(form: Array, spacing: float) -> tuple[list[_Piece], list[tuple[float
         branches = [_Piece(-PI, PI, False, 1.0), _Piece(-PI, PI, False, -1.0)]
         return (branches if _discriminant(d, 0.0) > 0 else []), near, []
     count = len(zeros)
+    # A zero where A = B = C = 0 carries a whole vertical line: keep the loops' ends off it. Such a
+    # zero is double, so only placed to ~1e-8: put it on the line (a simple root of the largest of
+    # A, B, C), lest the loops' nudged ends fall on the wrong side of it.
+    vertical = [_is_vertical(rows, size, zero) for zero in zeros]
+    zeros = [_vertical_line(rows, zero) if on_line else zero
+             for zero, on_line in zip(zeros, vertical, strict=True)]
     ends = [*zeros, zeros[0] + TWO_PI]
     # exists[i]: D > 0 between zeros i and i + 1 (a loop there).
     exists = [_discriminant(d, (ends[i] + ends[i + 1]) / 2) > 0 for i in range(count)]
-    # A zero where A = B = C = 0 carries a whole vertical line: keep the loops' ends off it.
-    vertical = [_is_vertical(rows, size, zero) for zero in zeros]
     nodes = [_polish_node(rows, size, zeros[i]) if exists[i] and exists[i - 1] and not vertical[i]
              else None for i in range(count)]  # D touches 0 from above: a crossing
     pieces = []
@@ -368,12 +382,11 @@ def _pieces(form: Array, spacing: float) -> tuple[list[_Piece], list[tuple[float
         lo = lo + 1e-9 * vertical[i] if start is None else start[0] + TWO_PI * round((lo - start[0]) / TWO_PI)
         hi = hi - 1e-9 * vertical[j] if end is None else end[0] + TWO_PI * round((hi - end[0]) / TWO_PI)
         pieces.append(_Piece(lo, hi, True, 1.0, None if start is None else start[1],
-                             None if end is None else end[1]))
+                             None if end is None else end[1], vertical[j]))
     extras = []
     for i, zero in enumerate(zeros):
-        if vertical[i]:  # the zero is double (1e-8 off): take it from the largest of A, B, C
-            column = max(range(3), key=lambda j: abs(rows[1][j]) + abs(rows[2][j]))
-            line_alpha = _wrap(_nearest_root((rows[0][column], rows[1][column], rows[2][column]), zero))
+        if vertical[i]:
+            line_alpha = _wrap(zero)
             beta = np.linspace(-PI, PI, math.ceil(TWO_PI / spacing) + 1)
             extras.append(np.stack([np.full_like(beta, line_alpha), beta], axis=-1))
         elif not exists[i] and not exists[i - 1]:  # D touches 0 from below: an isolated point
@@ -428,7 +441,7 @@ def _segments(pieces: list[_Piece], near: list[tuple[float, float]]) -> _Segment
             columns.append((piece.lo, piece.hi - piece.lo, piece.sign if t1 <= PI else -piece.sign))
             t1s.append(t1)
             min_steps.append(max(math.ceil(_MIN_STEPS * (t1 - t0) / PI), 1))
-            opens.append(t0 == 0.0)
+            opens.append(t0 == 0.0 or (t0 == PI and piece.split))
             inside = [theta for theta in dense if t0 < theta < t1]
             standard = _HALF_GRIDS.get((t0, t1))
             grid.append(standard if standard is not None and not inside else

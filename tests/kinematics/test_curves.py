@@ -35,6 +35,9 @@ def _residual(geometry, d, leg, points):
     f = np.stack([np.ones(len(points)), np.cos(points[:, 0]), np.sin(points[:, 0])], -1)
     g = np.stack([np.ones(len(points)), np.cos(points[:, 1]), np.sin(points[:, 1])], -1)
     size = np.einsum("ni,ij,nj->n", np.abs(f), np.abs(form), np.abs(g))
+    # Where every term nearly vanishes (e.g. e = c1 sin(beta) + c2 sin(alpha) cos(beta) at (0, pi)),
+    # the size of the terms is ~1e-18 and says nothing: measure against a thousandth of the form's.
+    size = np.maximum(size, 1e-3 * np.abs(form).sum())
     return np.abs(np.einsum("ni,ij,nj->n", f, form, g)) / size
 
 
@@ -428,6 +431,26 @@ def test_no_step_is_longer_than_one_and_a_half_spacings(geometry, alpha, beta, l
     assert len(steps) <= steps.sum() / spacing + 8 * len(lines) + 16
     assert _residual(geometry, d, leg, np.concatenate(lines)).max() < 1e-12
     assert np.abs(np.concatenate(lines)).max() <= PI
+
+
+@pytest.mark.parametrize("leg", [0, 1])
+def test_a_reducible_curve_is_drawn_line_by_line(leg):
+    """Found by the property above: leg 2 (``leg`` 1) gives e = -sin(beta) (0.015625 cos(alpha) +
+    0.125 sin(alpha)), the lines beta = 0, pi and two vertical lines. D's double zeros on the vertical
+    lines were placed 1e-8 off them, the loops' ends fell on the wrong side, and their samples jumped
+    by pi between the two horizontal lines."""
+    geometry = Geometry(r=0.5, a1=(0.125, 0.0, 0.0), a2=(0.0, 0.125, 0.0), b1=(0.0, 0.0625, 0.0),
+                        b2=(0.0625, 0.0, 0.0))
+    d, spacing = 0.5191639914323797, 0.05
+    lines = constraint_curve_polylines(geometry, d, leg, spacing)
+    steps = np.concatenate([np.hypot(*np.diff(line, axis=0).T) for line in lines])
+    assert steps.max() <= 1.5 * spacing
+    assert _residual(geometry, d, leg, np.concatenate(lines)).max() < 1e-12
+    if leg == 1:  # the lines beta = 0 and beta = +-pi are drawn across the whole square
+        points = np.concatenate(lines)
+        for beta in (0.0, PI):
+            on = points[np.abs(np.abs(points[:, 1]) - beta) < 1e-9, 0]
+            assert on.min() < -PI + 0.05 and on.max() > PI - 0.05
 
 
 @pytest.mark.parametrize(("name", "d", "leg"), [("paper-default", 0.314, 0), ("paper-default", 0.242, 1),
