@@ -6,6 +6,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import threading
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -16,13 +17,15 @@ from app.scene import MechanismScene
 from app.session import Session, SessionRegistry
 from app.settings import Settings
 from app.viser_bridge import ViserBridge
+from kinematics.geometry import Geometry
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")
 
-#: While a student drags, the 3D view is redrawn at most this often (seconds between scene
-#: updates): each update makes viser's page render frames for a quarter of a second, and without a
-#: GPU those frames are read back on the page's main thread, the one the plots draw on.
+#: While a student drags, the 3D view gets a new pose at most this often (seconds between scene
+#: updates; a new geometry rebuilds meshes, which costs the server and the page). How often the
+#: page draws the 3D view during a drag is the page's choice: without a GPU each 3D frame blocks
+#: the main thread the plots draw on (static/js/state.js, app/viser_bridge.py's lean frames).
 SCENE_INTERVAL = 0.125
 
 
@@ -51,6 +54,7 @@ class Lab:
         self.bridge = ViserBridge(session_ok=self.registry.has_view) if settings.viser else None
         self.executor = self._new_executor()
         self.scenes = ScenePacer(self, SCENE_INTERVAL)
+        self.drawer = SceneDrawer()
         self._expiry: asyncio.Task[None] | None = None
 
     def _new_executor(self) -> ThreadPoolExecutor:
@@ -70,6 +74,7 @@ class Lab:
                 self.pool = None
                 self.engine = self.registry.engine = local_engine(self.settings.locus_cache_size)
         if self.bridge is not None:
+            self.drawer.start()
             self.bridge.start()
             self.bridge.on_connect(self._scene_connected)
         self._expiry = loop.create_task(self._expire_forever())
@@ -82,6 +87,7 @@ class Lab:
                 await self._expiry
         if self.bridge is not None:
             self.bridge.stop()
+        self.drawer.stop()
         self.executor.shutdown(wait=False, cancel_futures=True)
         if self.pool is not None:
             await asyncio.get_running_loop().run_in_executor(None, self.pool.close)
@@ -110,7 +116,7 @@ class Lab:
             raise ComputationTimeout(self.budget) from None
 
     def show(self, session: Session) -> None:
-        """Draw the session's pose in each of its 3D views (call from a compute thread)."""
+        """Have the session's pose drawn in each of its 3D views (see :class:`SceneDrawer`)."""
         if self.bridge is None:
             return
         pose = session.pose()
@@ -118,14 +124,14 @@ class Lab:
             return
         geometry, view = pose
         for scene in self.bridge.scenes_for(session.view_id):
-            scene.show(geometry, view.alpha, view.beta, view.assemblable)
+            self.drawer.draw(scene, geometry, view.alpha, view.beta, view.assemblable)
 
     def _scene_connected(self, view_id: str, scene: MechanismScene) -> None:
         session = self.registry.by_view(view_id)
         pose = session.pose() if session is not None else None
         if pose is not None:
             geometry, view = pose
-            self.executor.submit(scene.show, geometry, view.alpha, view.beta, view.assemblable)
+            self.drawer.draw(scene, geometry, view.alpha, view.beta, view.assemblable)
 
     async def _expire_forever(self) -> None:
         period = min(60.0, self.settings.session_ttl_seconds / 4)
@@ -134,6 +140,66 @@ class Lab:
             gone = self.registry.expire()
             if gone:
                 log.info("expired %d idle sessions", len(gone))
+
+
+Pose = tuple[Geometry, float, float, bool]
+
+
+class SceneDrawer:
+    """Draws the 3D views on a thread of their own, newest pose first.
+
+    :meth:`draw` returns at once, so a frame never waits for the scene messages of its pose (they
+    take the longer way, through viser's server and the relay, and reach the page after the frame
+    anyway). A view that falls behind skips the poses overtaken meanwhile; each view's poses are
+    drawn in order.
+    """
+
+    def __init__(self) -> None:
+        self._latest: dict[MechanismScene, Pose] = {}  # insertion order: first asked, first drawn
+        self._wake = threading.Condition()
+        self._thread: threading.Thread | None = None
+        self._stopping = False
+
+    def start(self) -> None:
+        with self._wake:
+            if self._thread is not None:
+                return
+            self._stopping = False
+            self._thread = threading.Thread(target=self._run, name="upslab-scene", daemon=True)
+            self._thread.start()
+
+    def stop(self) -> None:
+        with self._wake:
+            thread, self._thread = self._thread, None
+            self._stopping = True
+            self._latest.clear()
+            self._wake.notify()
+        if thread is not None:
+            thread.join(timeout=5)
+
+    def draw(self, scene: MechanismScene, geometry: Geometry, alpha: float, beta: float,
+             assemblable: bool) -> None:
+        """Draw this pose in ``scene`` soon (at once, in the caller, when the drawer is not running)."""
+        with self._wake:
+            if self._thread is not None:
+                self._latest[scene] = (geometry, alpha, beta, assemblable)
+                self._wake.notify()
+                return
+        scene.show(geometry, alpha, beta, assemblable)
+
+    def _run(self) -> None:
+        while True:
+            with self._wake:
+                while not self._latest and not self._stopping:
+                    self._wake.wait()
+                if self._stopping or self._thread is not threading.current_thread():
+                    return  # stopped (and maybe started again: a newer thread draws)
+                scene = next(iter(self._latest))
+                pose = self._latest.pop(scene)
+            try:
+                scene.show(*pose)
+            except Exception:  # the 3D view is a view: a failure there must not stop the others
+                log.exception("3D view update failed")
 
 
 class ScenePacer:

@@ -84,6 +84,92 @@ ANTIALIAS_SHIM = b"""<script>(() => {
     return getContext.call(this, type, attributes);
   };
 })();</script>"""
+# viser renders every frame for a quarter of a second after each change (its "settle window", for
+# asynchronous tails such as React commits). On a software renderer each of those frames blocks the
+# page's main thread while the frame is drawn and read back (10-15 ms, more on a busy machine), so
+# one pose update cost some 15 frames, all but two identical. With ``?frames=lean``
+# (static/js/panels/viewer.js decides when) this script lets through at once the two frames after
+# each scene message (the poses, then what React commits: scales, colours, new meshes) and every
+# frame while the student orbits the view, and spaces the others (the settle window's tail, the
+# heartbeat) LEAN_GAP_MS apart. The page (static/js/state.js) steers it through
+# ``window.upslabFrames``: ``stream()`` while a drag streams states (scene frames at most every
+# STREAM_GAP_MS: the plots come first), ``hold()`` from a change sent until its plots are drawn
+# (no 3D frame in the frame that shows them; a hold ends by itself after HOLD_MS), ``release()``.
+FRAMES_SHIM = b"""<script>(() => {
+  if (new URLSearchParams(location.search).get("frames") !== "lean") return;
+  const FRESH_FRAMES = 2, LEAN_GAP_MS = 250, STREAM_GAP_MS = 250, STREAM_MS = 300;
+  const INTERACTION_MS = 400, HOLD_MS = 400;
+  const raf = window.requestAnimationFrame.bind(window);
+  const caf = window.cancelAnimationFrame.bind(window);
+  const now = () => performance.now();
+  let fresh = FRESH_FRAMES; // frames still owed to the newest scene message
+  let interactiveUntil = 0, streamUntil = 0, heldUntil = 0, holdTimer = 0;
+  let lastFrame = -Infinity, lastStamp = null, nextId = 1;
+  const pending = new Map(); // our id -> {raf} (asked for) | {fire, timer} (waiting)
+  const run = (id, callback) => (stamp) => {
+    pending.delete(id);
+    if (stamp !== lastStamp) { lastStamp = stamp; lastFrame = now(); fresh = Math.max(0, fresh - 1); }
+    callback(stamp);
+  };
+  /** When the next 3D frame may be drawn (Infinity: held until release). */
+  const due = () => {
+    const t = now();
+    if (t < interactiveUntil) return t; // the student orbits the view
+    if (t < heldUntil) return Infinity;
+    if (fresh) return t < streamUntil && fresh === FRESH_FRAMES ? lastFrame + STREAM_GAP_MS : t;
+    return lastFrame + LEAN_GAP_MS;
+  };
+  const plan = (entry) => {
+    clearTimeout(entry.timer);
+    const wait = due() - now();
+    if (wait <= 0) entry.fire();
+    else if (wait < Infinity) entry.timer = setTimeout(entry.fire, wait);
+  };
+  window.requestAnimationFrame = (callback) => {
+    const id = nextId++;
+    const fire = () => pending.set(id, { raf: raf(run(id, callback)), fire });
+    const entry = { fire, timer: 0 };
+    pending.set(id, entry);
+    plan(entry);
+    return id;
+  };
+  window.cancelAnimationFrame = (id) => {
+    const entry = pending.get(id);
+    if (!entry) return;
+    pending.delete(id);
+    clearTimeout(entry.timer);
+    if (entry.raf) caf(entry.raf);
+  };
+  // The render loop asks for a frame once and waits: frames waiting are planned again.
+  const replan = () => { for (const entry of pending.values()) if (!entry.raf) plan(entry); };
+  const release = () => { heldUntil = 0; streamUntil = 0; clearTimeout(holdTimer); replan(); };
+  const hold = () => {
+    heldUntil = now() + HOLD_MS;
+    clearTimeout(holdTimer);
+    holdTimer = setTimeout(release, HOLD_MS);
+    for (const [id, entry] of pending) { // asked for but not drawn yet: wait too
+      if (!entry.raf) continue;
+      caf(entry.raf);
+      pending.set(id, { fire: entry.fire, timer: 0 });
+    }
+  };
+  window.upslabFrames = { stream() { streamUntil = now() + STREAM_MS; }, hold, release };
+  const interact = () => { interactiveUntil = now() + INTERACTION_MS; replan(); };
+  for (const type of ["pointerdown", "pointermove", "wheel", "keydown", "touchstart", "touchmove"]) {
+    window.addEventListener(type, (event) => {
+      if (type !== "pointermove" || event.buttons) interact();
+    }, { capture: true, passive: true });
+  }
+  // viser's websocket runs in a Worker: each message it hands over is new scene data.
+  const Base = window.Worker;
+  if (!Base) return;
+  window.Worker = class extends Base {
+    constructor(...args) {
+      super(...args);
+      this.addEventListener("message", () => { fresh = FRESH_FRAMES; replan(); });
+    }
+  };
+})();</script>"""
 # Close codes a websocket endpoint may send (1004-1006 and 1015 are reserved).
 _SENDABLE_CLOSE = {*range(1000, 1004), *range(1007, 1015), *range(3000, 5000)}
 
@@ -377,12 +463,12 @@ class ViserBridge:
 
 
 def client_page(html: bytes) -> bytes:
-    """viser's client page with :data:`ANTIALIAS_SHIM` first in its head."""
+    """viser's client page with :data:`ANTIALIAS_SHIM` and :data:`FRAMES_SHIM` first in its head."""
     head = html.find(b"<head>")
     if head < 0:
         raise RuntimeError(f"viser's client page has no <head>: {CLIENT_HTML}")
     at = head + len(b"<head>")
-    return html[:at] + ANTIALIAS_SHIM + html[at:]
+    return html[:at] + ANTIALIAS_SHIM + FRAMES_SHIM + html[at:]
 
 
 def _sendable(code: int | None) -> int:

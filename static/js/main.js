@@ -14,7 +14,6 @@ import { createPolynomial } from "./panels/polynomial.js";
 import { createConstraintPlane } from "./panels/constraint_plane.js";
 
 const IMAG_RANGE = [-2, 2]; // rad; p6 changes it
-const STREAM_MS = 150;      // set_geometry messages this close together: a design slider is dragged
 
 function boot() {
   const $ = (selector) => document.querySelector(selector);
@@ -30,6 +29,7 @@ function boot() {
       controls?.markInvalid(error.field);
     },
     onState: (state) => store.setConnection(state),
+    onAsk: () => store.expectFrame(),
   });
 
   const localError = (error) => store.setError({ ...error, local: true });
@@ -64,13 +64,16 @@ function boot() {
   const polynomial = createPolynomial($("#p7-plot"));
   const constraints = createConstraintPlane($("#p8-plot"), { onSelect: select });
 
-  // A state superseded by lengths on their way is not drawn; during a geometry drag the heavy
-  // plots other than p2 are drawn less often (see state.js).
-  store.superseded = () => connection.awaiting("set_lengths");
-  store.streaming = () => connection.streaming("set_geometry", STREAM_MS);
+  // While newer lengths or a newer geometry are on their way, the heavy plots other than p2 are
+  // drawn less often; every plot draws in its own task (see state.js).
+  store.superseded = () => connection.awaiting("set_lengths") || connection.awaiting("set_geometry");
+  store.holdViews = () => viewer.holdFrames();
+  store.releaseViews = () => viewer.releaseFrames();
+  store.streamViews = () => viewer.streamFrames();
+  store.beforeDraw = () => connection.flushLatest();
   const deferrable = new Set([alphaPlane, betaPlane, polynomial, constraints]);
   for (const panel of [status, viewer, dplane, controls, alphaPlane, betaPlane, chooser, polynomial, constraints]) {
-    store.addPanel(panel, { deferrable: deferrable.has(panel) });
+    store.addPanel(panel, { heavy: panel === dplane, deferrable: deferrable.has(panel) });
   }
 
   // A small, stable hook for the browser tests (and for curious students in the console).

@@ -21,6 +21,9 @@ export function axis(title, extra = {}) {
     // Fixed margins (below) instead of automargin: measuring the tick labels on every redraw costs
     // about a fifth of each Plotly.react, and the labels of these axes hardly change width.
     automargin: false,
+    // Plotly's default ("hide past div") measures every tick label on every redraw to hide the
+    // ones crossing the plot's edge; with fixed ranges and margins none does.
+    ticklabeloverflow: "allow",
     gridcolor: "rgba(0,0,0,0.10)",
     zerolinecolor: "rgba(0,0,0,0.45)",
     linecolor: "#888",

@@ -20,12 +20,13 @@ const BUSY_BYTES = 64 * 1024;
 const RESTORE_TIMEOUT_MS = 5000; // show whatever the server sends if the restore never completes
 
 export class Connection {
-  constructor({ url, onWelcome, onFrame, onError, onState }) {
+  constructor({ url, onWelcome, onFrame, onError, onState, onAsk }) {
     this.url = url;
     this.onWelcome = onWelcome;
     this.onFrame = onFrame;
     this.onError = onError;
     this.onState = onState;
+    this.onAsk = onAsk;       // a new state was asked for while none was on its way
     this.ws = null;
     this.ready = false;       // welcome received on the current socket
     this.pending = new Map(); // type -> newest message (latest-wins)
@@ -38,20 +39,11 @@ export class Connection {
     this.restoring = null;    // {d, selected, until}: the state re-sent to a new session
     this.restores = 0;        // how many times a lost session was restored (tests, the console)
     this.asking = new Map();  // type -> the newest latest-wins message written, until its frame comes
-    this.lastAsked = new Map(); // type -> [time of the newest write, of the one before]
   }
 
   /** A change of this type was sent whose frame has not come yet: the state on hand is superseded. */
   awaiting(type) {
     return this.asking.has(type);
-  }
-
-  /** Latest-wins messages of this type went out in a stream (two within ``ms``, the last one
-   * within ``ms`` of now): a slider or the square is being dragged. */
-  streaming(type, ms) {
-    const [last, before] = this.lastAsked.get(type) ?? [-Infinity, -Infinity];
-    const now = performance.now();
-    return now - last < ms && last - before < ms;
   }
 
   get session() {
@@ -99,6 +91,12 @@ export class Connection {
     this._scheduleFlush();
   }
 
+  /** Send the latest-wins messages waiting for the next animation frame now (the page is about
+   *  to spend that frame drawing: a pointer move must not wait for it). */
+  flushLatest() {
+    if (this.pending.size) this._flush();
+  }
+
   /** Send a latest-wins message at once (the final position when a drag ends). */
   sendLatestNow(message) {
     this.pending.delete(message.type);
@@ -120,6 +118,7 @@ export class Connection {
       this.ready = true;
       this.retry = 0;
       if (lost) this._restore();
+      this.asking.clear(); // a new socket: what the old one asked is answered by its first frame
       this.onState?.("connected");
       this.onWelcome?.(message);
       this._flush(true);
@@ -197,11 +196,26 @@ export class Connection {
     this.ws.send(JSON.stringify(message));
     this.sent += 1;
     if (message.type === "set_lengths" || message.type === "set_geometry") {
-      this.asking.set(message.type, message);
-      this.lastAsked.set(message.type, [performance.now(), this.lastAsked.get(message.type)?.[0] ?? -Infinity]);
+      // Asking for the state on hand (the slider came back) may get no frame at all: the server
+      // does not send a socket the state it has already sent it. Nothing is then on its way.
+      if (this._onHand(message)) {
+        this.asking.delete(message.type);
+      } else {
+        const idle = this.asking.size === 0;
+        this.asking.set(message.type, message);
+        if (idle) this.onAsk?.();
+      }
     } else if (message.type === "load_preset" || message.type === "reset") {
       this.asking.clear(); // a new state: whatever was asked before is superseded by it
     }
+  }
+
+  /** The newest frame's state already is what this set_lengths / set_geometry asks for. */
+  _onHand(message) {
+    const last = this.last;
+    if (!last) return false;
+    if (message.type === "set_lengths") return sameNumbers(last.d, message.d);
+    return Boolean(last.geometry) && sameNumbers(flatGeometry(last.geometry), flatGeometry(message.geometry));
   }
 
   /** The frame answers the newest set_lengths / set_geometry when it carries what they asked. */

@@ -2,19 +2,24 @@
 // Panels never read the socket: they get the merged state and the set of keys that changed,
 // at most once per animation frame, however many frames arrived in between.
 //
-// Rendering keeps up with a drag by drawing only what the student will still see:
-// - a state already superseded by new lengths on their way (the square moved again; their frame
-//   comes within milliseconds) is not drawn, so the newest state never waits behind it: the
-//   final state of a drag is drawn as soon as it arrives;
-// - while a design slider streams geometries, the panels added as ``deferrable`` (the heavy plots
-//   other than p2) draw at most every DEFER_MS; p2's curves follow every frame. When the stream
-//   stops, everything is drawn.
+// Rendering keeps up with a drag by drawing only what the student will still see, and the page
+// stays responsive while it draws (one Plotly.react is 10-20 ms in software rendering):
+// - a state that answers the newest message sent (an isolated change, the final state of a drag)
+//   is drawn in one go, the plots first; the 3D view's frames wait until those plots are on
+//   screen (with software WebGL a 3D frame blocks the page while it is drawn, and would otherwise
+//   land in the frame that shows the plots); input waiting for the frame is sent before it draws;
+// - a superseded state (a newer d or geometry was sent and its frame is on its way) draws the
+//   plots one per task, so a pointer move, the next frame or the 3D view gets in between; when a
+//   newer frame has arrived meanwhile, the pass stops and the next one draws the newest state.
+//   The plots added as ``deferrable`` draw at most every DEFER_MS then (longer when they take more
+//   than a third of it), the least recently drawn first; p2 follows every frame (a design
+//   slider's curves), the 3D view draws less often.
 
 import { PI, wrap } from "./plot.js";
 
 export const TRAIL_LENGTH = 300; // points kept per label and per variable
-const HOLD_MS = 100;  // a superseded state waits at most this long after the last drawing
-const DEFER_MS = 200; // deferrable panels during a geometry stream
+const DEFER_MS = 200;  // deferrable panels while the state on hand is superseded: at least this
+const DEFER_SHARE = 3; // apart, and so that they take at most a third of the main thread
 
 export class Store {
   constructor() {
@@ -28,18 +33,30 @@ export class Store {
     this.trails = { alpha: new Map(), beta: new Map() };
     this.trailsVersion = 0;
     this._changed = new Set();
-    this._panels = [];        // {panel, deferrable, pending: keys changed since it last drew}
+    // {panel, heavy, deferrable, pending: keys changed since it last drew, drawnAt, cost: ms}
+    this._panels = [];
     this._scheduled = false;
     this._timer = 0;
-    this._lastDrawn = -Infinity;    // when panels last drew
-    this._lastDeferred = -Infinity; // when the deferrable panels last drew
-    // Set by main.js from the connection: is a newer d on its way; is a geometry stream on.
+    this._timerDue = 0;
+    this._pass = 0;           // the current drawing pass (a newer one ends an older one)
+    this._holds = 0;          // holds of the 3D view so far (the newest one is ended by a pass)
+    this._held = false;       // the newest hold is not released yet
+    // Set by main.js from the connection: is a newer state on its way (a newer d or geometry was
+    // sent and its frame has not come yet).
     this.superseded = () => false;
-    this.streaming = () => false;
+    // Set by main.js: keep the 3D view's frames out of the frame that shows a final state's plots
+    // (with software WebGL a 3D frame blocks the page until it is drawn) / let them in again.
+    this.holdViews = () => {};
+    this.releaseViews = () => {};
+    this.streamViews = () => {}; // a drag streams states: the 3D view draws less often
+    this.beforeDraw = () => {};  // set by main.js: send the input waiting for this frame first
   }
 
-  addPanel(panel, { deferrable = false } = {}) {
-    this._panels.push({ panel, deferrable, pending: new Set() });
+  /** ``heavy``: a plot (drawn in its own task); ``deferrable``: drawn at most every DEFER_MS while
+   *  the state is superseded (implies heavy). */
+  addPanel(panel, { heavy = false, deferrable = false } = {}) {
+    this._panels.push({ panel, heavy: heavy || deferrable, deferrable, pending: new Set(), drawnAt: -Infinity,
+                        cost: 0 });
   }
 
   applyWelcome(welcome) {
@@ -61,6 +78,9 @@ export class Store {
     if (frame.trails) this._adoptTrails(frame.trails);
     else if (frame.solutions) this._extendTrails(frame.solutions);
     if (this.error && (this.error.local || frame.seq > (this.error.seq ?? -1))) this.setError(null);
+    // The newest state (the end of a drag, an isolated change): the 3D view waits until its plots
+    // are on screen, so neither delays the other's frame.
+    if (!this.superseded()) this._hold();
     this._schedule();
   }
 
@@ -146,41 +166,117 @@ export class Store {
     requestAnimationFrame(() => this._render());
   }
 
-  /** Draw again after ``ms`` (what was held back or deferred), unless a frame comes first. */
+  /** Draw again after ``ms`` (what was deferred), unless a frame comes first. */
   _later(ms) {
-    if (this._timer) return;
+    const due = performance.now() + ms;
+    if (this._timer && this._timerDue <= due) return;
+    clearTimeout(this._timer);
+    this._timerDue = due;
     this._timer = setTimeout(() => { this._timer = 0; this._schedule(); }, ms);
   }
 
+  /** One drawing pass over the panels with pending changes; resolves when they are drawn (then
+   *  ``renderedSeq`` is this state's seq) or when a newer frame or pass took over. */
   async _render() {
     this._scheduled = false;
-    const now = performance.now();
-    if (this.superseded() && now - this._lastDrawn < HOLD_MS) {
-      this._later(HOLD_MS); // its successor normally comes first; if not, draw what there is
-      return;
-    }
+    this.beforeDraw();
+    const pass = ++this._pass;
+    const holding = this._held ? this._holds : 0; // the hold of the 3D view this pass ends
     const changed = this._changed;
     this._changed = new Set();
-    const defer = this.streaming() && now - this._lastDeferred < DEFER_MS;
+    for (const entry of this._panels) for (const key of changed) entry.pending.add(key);
     const seq = this.state.seq ?? -1;
+    let superseded = this.superseded();
+    if (superseded) this.streamViews();
+    // The plots that follow every frame (p2), then the deferrable plots, the least recently drawn
+    // first (one a stopped pass did not reach comes first in the next). The cheap panels come
+    // first while a drag streams (a stopped pass still updates them), otherwise last: the first
+    // Plotly.react then does not lay out their changes too.
+    const rank = (entry) => (entry.deferrable ? 2 : entry.heavy ? 1 : superseded ? 0 : 3);
+    const order = [...this._panels].sort((a, b) => (rank(a) - rank(b))
+      || (a.deferrable && b.deferrable && a.drawnAt !== b.drawnAt ? a.drawnAt - b.drawnAt : 0));
     const drawing = [];
-    let deferred = false;
-    for (const entry of this._panels) {
-      for (const key of changed) entry.pending.add(key);
-      if (!entry.pending.size) continue;
-      if (defer && entry.deferrable) { deferred = true; continue; }
+    let deferred = 0;     // ms until the first deferred plot may draw
+    let drew = false;     // a plot was drawn in this pass
+    // On a slow machine the plots take longer: they are then deferred longer too.
+    const cost = this._panels.reduce((sum, entry) => sum + (entry.deferrable ? entry.cost : 0), 0);
+    const spacing = Math.max(DEFER_MS, DEFER_SHARE * cost);
+    const held = (entry) => {
+      const wait = superseded && entry.deferrable ? spacing - (performance.now() - entry.drawnAt) : 0;
+      if (wait > 0) deferred = deferred ? Math.min(deferred, wait) : wait;
+      return wait > 0;
+    };
+    for (const entry of order) {
+      if (!entry.pending.size || held(entry)) continue;
+      // A superseded state yields between two plots (its successor, a pointer move, the 3D view get
+      // in); one that is not draws in one go (fastest to the screen) unless input is waiting.
+      if (entry.heavy && drew && (superseded || inputPending())) {
+        await nextTask();
+        if (pass !== this._pass || (this.state.seq ?? -1) !== seq) { // the next pass draws the newest
+          this._release(holding);
+          return;
+        }
+        superseded = this.superseded();
+        if (held(entry)) continue;
+      }
       const keys = entry.pending;
       entry.pending = new Set();
       try {
-        drawing.push(entry.panel.update(this.state, keys, this));
+        const start = performance.now();
+        const result = entry.panel.update(this.state, keys, this);
+        if (entry.heavy && result) {
+          drew = true;
+          entry.drawnAt = performance.now();
+          const took = entry.drawnAt - start;
+          entry.cost = entry.cost ? 0.8 * entry.cost + 0.2 * took : took; // a running average
+        }
+        drawing.push(result);
       } catch (error) {
         console.error("panel update failed", error); // one broken panel must not blank the others
       }
     }
-    this._lastDrawn = now;
-    if (!defer) this._lastDeferred = now;
-    if (deferred) this._later(DEFER_MS);
+    if (deferred) this._later(deferred);
     await Promise.allSettled(drawing);
-    if (!deferred && seq > this.renderedSeq) this.renderedSeq = seq;
+    if (pass !== this._pass) return;
+    this._release(holding);
+    if (!this._panels.some((entry) => entry.pending.size) && seq > this.renderedSeq) this.renderedSeq = seq;
   }
+
+  /** A change was just sent: its frame is the next state to show (the 3D view's frames wait
+   *  until that state's plots are on screen; see _hold). */
+  expectFrame() {
+    this._hold();
+  }
+
+  _hold() {
+    this._holds += 1;
+    this._held = true;
+    this.holdViews();
+  }
+
+  /** End hold number ``holding``: the 3D view draws again from the next animation frame on
+   *  (this one paints the plots), unless a newer hold came meanwhile (its pass ends that one). */
+  _release(holding) {
+    const current = () => this._held && holding === this._holds;
+    if (!holding || !current()) return;
+    requestAnimationFrame(() => {
+      if (!current()) return;
+      this._held = false;
+      this.releaseViews();
+    });
+  }
+}
+
+/** Input events (pointer moves too) wait for the main thread. */
+function inputPending() {
+  return Boolean(navigator.scheduling?.isInputPending?.({ includeContinuous: true }));
+}
+
+/** Resolve in a new task (a MessageChannel message: no timer clamping), after what is queued. */
+function nextTask() {
+  return new Promise((resolve) => {
+    const channel = new MessageChannel();
+    channel.port1.onmessage = () => { channel.port1.close(); resolve(); };
+    channel.port2.postMessage(null);
+  });
 }

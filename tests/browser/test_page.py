@@ -185,6 +185,72 @@ def test_a_burst_of_slider_inputs_ends_on_the_final_state(lab: Lab) -> None:
     lab.recorder.assert_clean()
 
 
+# Every drawing pass of the store: the state it started with and whether it ended with every panel
+# drawn (renderedSeq reached that state's seq).
+RECORD_PASSES_JS = """() => {
+    const store = upslab.store, render = store._render.bind(store);
+    window.__passes = [];
+    store._render = async function () {
+        const rec = { seq: store.state.seq, a21: store.state.geometry.a2[1], complete: null };
+        window.__passes.push(rec);
+        await render();
+        rec.complete = store.renderedSeq >= rec.seq;
+    };
+}"""
+
+
+def test_the_final_state_of_a_design_drag_is_drawn_in_full_by_its_first_pass(lab: Lab) -> None:
+    """While a design slider streams geometries the heavy plots other than p2 draw less often; the
+    final geometry (its frame answers the last message) is drawn in full at once, not after a
+    deferral."""
+    page = lab.open()
+    wait_viser_drawn(lab)
+    page.evaluate(RECORD_PASSES_JS)
+    slider = page.locator("#slider-a21")
+    box = slider.bounding_box()
+    y = box["y"] + box["height"] / 2
+    x0 = box["x"] + box["width"] / 2
+    page.mouse.move(x0, y)
+    page.mouse.down()
+    for k in range(1, 41):  # one way, so the final value differs from every state drawn before
+        page.mouse.move(x0 + 1.5 * k, y)
+        page.wait_for_timeout(15)
+    value = float(slider.input_value())
+    page.wait_for_function(
+        "(v) => upslab.state.geometry.a2[1] === v && upslab.renderedSeq >= upslab.state.seq", arg=value,
+        timeout=15_000)
+    page.wait_for_timeout(300)
+    page.mouse.up()
+    final_seq = lab.state()["seq"]
+    passes = page.evaluate("window.__passes")
+    first = next(p for p in passes if p["seq"] == final_seq)
+    assert first["a21"] == value
+    assert first["complete"], f"the final geometry's first pass left panels to draw later: {passes[-4:]}"
+    lab.recorder.assert_clean()
+
+
+def test_asking_for_the_state_on_hand_leaves_nothing_on_its_way(lab: Lab) -> None:
+    """A slider that comes back to the state on hand may get no frame (the server does not send a
+    socket a state it has); the page must not keep waiting for one (its plots would stay deferred)."""
+    page = lab.open()
+    before = lab.state()
+    d1 = before["d"][0]
+    there_and_back = """([v, back]) => { const s = document.getElementById('slider-d1');
+        for (const x of [v, back]) {
+            s.value = String(x);
+            s.dispatchEvent(new Event('input', {bubbles: true}));
+        } }"""
+    page.evaluate(there_and_back, [round(d1 + 0.004, 4), d1])
+    page.wait_for_function("() => !upslab.connection.awaiting('set_lengths')", timeout=10_000)
+    lab.wait_rendered()
+    page.wait_for_timeout(500)
+    after = lab.state()
+    assert after["d"][0] == pytest.approx(d1)
+    assert not page.evaluate("upslab.connection.awaiting('set_lengths')")
+    assert page.evaluate("upslab.renderedSeq") >= after["seq"]
+    lab.recorder.assert_clean()
+
+
 # ---- p2: the magenta square -------------------------------------------------------------------------
 
 

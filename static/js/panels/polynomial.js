@@ -45,6 +45,10 @@ export function createPolynomial(container) {
           type: "scatter", mode: "markers+text", name: "real zeros",
           x: zeros.map((z) => z.alpha), y: zeros.map(() => 0),
           text: zeros.map((z) => (mult(z) > 1 ? `x${mult(z)}` : "")),
+          // Plotly removes a point's text element when its text is empty and does not make it again
+          // for a later text at the same index: keying the points by their multiplicity too gives a
+          // zero that becomes double or triple a new point, with its label.
+          ids: zeros.map((z, i) => `${i}x${mult(z)}`),
           textposition: "top center",
           textfont: { size: 15, color: "#1f2328" },
           marker: {
@@ -58,10 +62,13 @@ export function createPolynomial(container) {
         },
       ];
       const layout = baseLayout({
+        margin: { l: 68, r: 12, t: 10, b: 48 },
         xaxis: axis("α (rad)", { range: [-PI, PI], autorange: false, ...PI_TICKS }),
-        // Its tick labels change width with the scale: the one axis that keeps automargin.
-        yaxis: axis("P(tan(α/2))·cos⁸(α/2)", { zerolinewidth: 2, zerolinecolor: "#333", exponentformat: "power",
-                                                 automargin: true }),
+        // The server scales the values to max |value| = 1, so the tick labels keep their width: a
+        // fixed margin, not automargin (which measures them and may draw the plot twice).
+        yaxis: axis("P(tan(α/2))·cos⁸(α/2)", {
+          zerolinewidth: 2, zerolinecolor: "#333", exponentformat: "power",
+        }),
         annotations: note(state) ? [{
           text: note(state), showarrow: false, xref: "paper", yref: "paper", x: 0.5, y: 0.92,
           font: { color: "#7b1fa2", size: 14 }, bgcolor: "rgba(255,255,255,0.85)",

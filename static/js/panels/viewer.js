@@ -25,8 +25,17 @@ export function createViewer(root) {
     hook.loads += 1;
   });
 
+  // The lean-frames script in viser's page (app/viser_bridge.py) takes these; without it (a GPU)
+  // 3D frames do not hold up the page and nothing needs holding.
+  const frames = () => {
+    try { return frame.contentWindow?.upslabFrames ?? null; } catch { return null; }
+  };
+
   return {
     hook,
+    holdFrames() { frames()?.hold(); },
+    releaseFrames() { frames()?.release(); },
+    streamFrames() { frames()?.stream(); },
     update(state, changed, store) {
       if (changed.has("welcome") && store.welcome?.viser_url) {
         // Same URL after a reconnect: keep the running viewer instead of reloading it.
@@ -73,7 +82,7 @@ function fitWideViewport(frame, hook) {
 function viewerUrl(url) {
   if (!softwareWebGL()) return url;
   const dpr = SOFTWARE_DPR * (window.devicePixelRatio || 1);
-  return `${url}${url.includes("?") ? "&" : "?"}fixedDpr=${dpr}&antialias=off`; // see app/viser_bridge.py
+  return `${url}${url.includes("?") ? "&" : "?"}fixedDpr=${dpr}&antialias=off&frames=lean`; // see app/viser_bridge.py
 }
 
 let software = null;
