@@ -727,8 +727,7 @@ def intersection_points(solution: ForwardSolution) -> tuple[Array, NDArray[np.in
 def _mean_angle(angles: list[float]) -> float:
     """``circular_mean`` of a few floats, without numpy's per-call cost."""
     centre = angles[0]
-    mean = centre + sum((a - centre + PI) % TWO_PI - PI for a in angles) / len(angles)
-    return PI - (PI - mean) % TWO_PI
+    return _wrap(centre + sum((a - centre + PI) % TWO_PI - PI for a in angles) / len(angles))
 
 
 def constraint_curves(geometry: Geometry, d1: float, d2: float, solution: ForwardSolution | None = None,

@@ -29,11 +29,21 @@ def _wrap(x):
     return np.mod(np.asarray(x) + PI, 2 * PI) - PI
 
 
-def _residual(geometry, d, leg, points):
+def _form(geometry, d, leg):
     form = model.trig_forms(geometry)[leg].copy()
     form[0, 0] -= d * d
-    f = np.stack([np.ones(len(points)), np.cos(points[:, 0]), np.sin(points[:, 0])], -1)
-    g = np.stack([np.ones(len(points)), np.cos(points[:, 1]), np.sin(points[:, 1])], -1)
+    return form
+
+
+def _bases(angle):
+    """(1, cos, sin) of ``angle`` and its derivative (0, -sin, cos), as (N, 3) rows."""
+    cos, sin = np.cos(angle), np.sin(angle)
+    return np.stack([np.ones_like(angle), cos, sin], -1), np.stack([np.zeros_like(angle), -sin, cos], -1)
+
+
+def _residual(geometry, d, leg, points):
+    form = _form(geometry, d, leg)
+    (f, _), (g, _) = _bases(points[:, 0]), _bases(points[:, 1])
     size = np.einsum("ni,ij,nj->n", np.abs(f), np.abs(form), np.abs(g))
     # Where every term nearly vanishes (e.g. e = c1 sin(beta) + c2 sin(alpha) cos(beta) at (0, pi)),
     # the size of the terms is ~1e-18 and says nothing: measure against a thousandth of the form's.
@@ -43,13 +53,8 @@ def _residual(geometry, d, leg, points):
 
 def _distance(geometry, d, leg, points):
     """The first-order distance |e| / |grad e| from ``points`` to the curve e = 0."""
-    form = model.trig_forms(geometry)[leg].copy()
-    form[0, 0] -= d * d
-    a, b = points[:, 0], points[:, 1]
-    f = np.stack([np.ones_like(a), np.cos(a), np.sin(a)], -1)
-    g = np.stack([np.ones_like(b), np.cos(b), np.sin(b)], -1)
-    df = np.stack([np.zeros_like(a), -np.sin(a), np.cos(a)], -1)
-    dg = np.stack([np.zeros_like(b), -np.sin(b), np.cos(b)], -1)
+    form = _form(geometry, d, leg)
+    (f, df), (g, dg) = _bases(points[:, 0]), _bases(points[:, 1])
     value = np.einsum("ni,ij,nj->n", f, form, g)
     gradient = np.einsum("ni,ij,nj->n", df, form, g), np.einsum("ni,ij,nj->n", f, form, dg)
     return np.abs(value) / np.hypot(*gradient)
