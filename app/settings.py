@@ -25,11 +25,15 @@ class Settings(BaseSettings):
     # A session without a websocket is forgotten this long after its last message.
     session_ttl_seconds: float = Field(30 * 60, gt=0)
     max_sessions: int = Field(2000, ge=1)
-    # Threads that compute frames and REST answers; they mostly wait for the worker processes.
-    compute_workers: int = Field(8, ge=1, le=64)
     # Worker processes for the kinematics (0: in the server process). numpy on small arrays holds
     # the GIL, so only processes use more than one core.
     compute_processes: int = Field(default_factory=lambda: min(os.cpu_count() or 1, 4), ge=0, le=64)
+    # Threads that compute frames and REST answers: they wait for the worker processes and do the
+    # per-student part (tracking, view models) under the GIL. One more than the processes keeps
+    # every process busy; more threads only contend for the GIL with the event loop (30 students:
+    # frame latency p95 78-98 ms with 2-4 threads, 112-145 ms with 8, same run).
+    compute_workers: int = Field(default_factory=lambda data: max(data["compute_processes"] + 1, 2),
+                                 ge=1, le=64)
     # Singular loci (the heavy part of a geometry change) remembered across students.
     locus_cache_size: int = Field(64, ge=1)
     # Trail samples remembered per session for p4/p5 (restored on reload).

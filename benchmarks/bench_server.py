@@ -247,7 +247,8 @@ def load(students: int, rate: float, seconds: float) -> None:
     url = f"ws://127.0.0.1:{port}/ws"
     server = subprocess.Popen(
         [sys.executable, "-m", "uvicorn", "app.main:create_app", "--factory", "--host", "127.0.0.1",
-         "--port", str(port), "--log-level", "warning", "--ws-max-size", "65536"],
+         "--port", str(port), "--log-level", "warning", "--ws-max-size", "65536",
+         "--timeout-graceful-shutdown", "5"],
         cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)})
     try:
         asyncio.run(wait_ready(url, time.monotonic() + 60))

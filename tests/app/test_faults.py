@@ -25,6 +25,7 @@ import websockets
 
 from app import engine as engine_module
 from app.engine import ComputationTimeout, Engine, LocusCache, WorkerPool, locus_view, point_views
+from app.lab import Lab
 from app.main import create_app
 from app.session import Session
 from app.settings import Settings
@@ -455,6 +456,17 @@ def test_worker_processes_run_one_blas_thread_each() -> None:
         assert len(pool._call(os.listdir, "/proc/self/task")) == 2
     finally:
         pool.close()
+
+
+def test_compute_threads_default_to_one_more_than_the_processes(monkeypatch: pytest.MonkeyPatch) -> None:
+    # More threads than that only contend for the GIL with the event loop (docs/deployment.md).
+    assert Settings(compute_processes=2).compute_workers == 3
+    assert Settings(compute_processes=0).compute_workers == 2
+    assert Settings(compute_processes=2, compute_workers=8).compute_workers == 8  # an explicit choice wins
+    monkeypatch.setenv("UPSLAB_COMPUTE_PROCESSES", "4")
+    assert Settings().compute_workers == 5
+    lab = Lab(Settings(viser=False, compute_processes=0))
+    assert lab.executor._max_workers == 2
 
 
 def test_a_timed_out_locus_is_remembered_not_retried() -> None:
