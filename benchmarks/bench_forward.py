@@ -179,8 +179,9 @@ def main() -> None:
           f"{points} points, {single_calls} solves of the fig. 2 point (per-call median), 300 solves of "
           "random points (per-call median); after a warm-up")
     print(f"batch: max residual {details['max_residual']:.2e}; rows solved warm "
-          f"{details['rows_warm']}, certified {details['rows_certified']}, cold (eigenvalues) "
-          f"{details['rows_cold']}, polished {details['rows_polished']}")
+          f"{details['rows_warm']}, certified {details['rows_certified']}, rescued "
+          f"{details['rows_rescued']}, cold (eigenvalues) {details['rows_cold']}, polished "
+          f"{details['rows_polished']}")
     if memory is not None:
         print(f"memory, solve_batch on {memory['points']:,} points: traced peak "
               f"{memory['traced_peak'] / 2**20:.0f} MiB, max RSS {memory['max_rss'] / 2**20:.0f} MiB "

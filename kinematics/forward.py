@@ -38,11 +38,13 @@ from kinematics.polynomial import (
     aberth_roots,
     best_rotation,
     canonical,
+    change_rotation,
     companion_eigenvalues,
     companion_roots,
     expand,
     newton_roots,
     reduce_rows,
+    rescue_starts,
     rotate,
 )
 
@@ -495,10 +497,10 @@ def _interleave(v: NDArray[np.int64]) -> NDArray[np.int64]:
     return (v | (v << 1)) & 0x55555555
 
 
-def spread_plan(d1: Array, d2: Array) -> tuple[NDArray[np.intp], list[tuple[NDArray[np.intp], ...]]]:
-    """(order, levels): ``order`` sorts the points along the Z curve; each level is
-    (seeds, parents): positions (in that order) of the points to solve at that level and of the
-    points whose roots start them (-1: cold). A last level holds all the remaining points."""
+def spread_plan(d1: Array, d2: Array) -> list[tuple[NDArray[np.intp], ...]]:
+    """The levels of the spread: (seeds, parents) per level, the indices of the points to solve at
+    that level and of the points whose roots start them (-1: cold). A last level holds all the
+    remaining points. (The quadtree is built on the points sorted along the Z curve.)"""
     n = len(d1)
     top = (1 << _MORTON_BITS) - 1
     codes = np.zeros(n, dtype=np.int64)
@@ -513,9 +515,13 @@ def spread_plan(d1: Array, d2: Array) -> tuple[NDArray[np.intp], list[tuple[NDAr
     # Per position, the index of its cell at the previous level used (a running count of the cell
     # starts: the same as a binary search of the starts, in one pass).
     previous_cell = previous_seeds = None
+    key = np.empty_like(codes)
+    changes = np.empty(n, dtype=bool)
+    changes[0] = False
     for level in range(1, _MORTON_BITS + 1):
-        key = codes >> (2 * (_MORTON_BITS - level))
-        starts = np.flatnonzero(key[1:] != key[:-1]) + 1
+        np.right_shift(codes, 2 * (_MORTON_BITS - level), out=key)
+        np.not_equal(key[1:], key[:-1], out=changes[1:])
+        starts = np.flatnonzero(changes)
         count = len(starts) + 1
         if previous_cell is None and count * _COLD_CELLS < n and level < _MORTON_BITS:
             continue
@@ -526,15 +532,13 @@ def spread_plan(d1: Array, d2: Array) -> tuple[NDArray[np.intp], list[tuple[NDAr
         fresh = ~solved[seeds]
         levels.append((seeds[fresh], parents[fresh]))
         solved[seeds] = True
-        is_start = np.zeros(n, dtype=np.intp)
-        is_start[starts] = 1
-        previous_cell, previous_seeds = np.cumsum(is_start) - 1, seeds
+        previous_cell, previous_seeds = np.cumsum(changes, dtype=np.intp), seeds
         if 2 * count >= n:
             break
     rest = np.flatnonzero(~solved)
     if rest.size:
         levels.append((rest, previous_seeds[previous_cell[rest]]))  # type: ignore[index]
-    return order, levels
+    return [(order[seeds], np.where(parents >= 0, order[parents], -1)) for seeds, parents in levels]
 
 
 def _candidates(tab: Tables, d1: Array, d2: Array) -> Array:
@@ -556,22 +560,21 @@ def _cold(candidates: Array) -> tuple[CArray, NDArray[np.int8], NDArray[np.intp]
 
 
 def spread_roots(tab: Tables, d1: Array, d2: Array, skip: NDArray[np.bool_],
-                 levels: list[tuple[NDArray[np.intp], ...]]) -> dict[str, NDArray[np.generic]]:
-    """Roots in w of Eq. (3) at points already in ``spread_plan`` order (its ``levels`` index
-    them): ``roots`` (N, 8) in canonical order (``polynomial.canonical``; NaN where ``skip``) with
+                 levels: list[tuple[NDArray[np.intp], ...]], roots: CArray) -> dict[str, NDArray[np.generic]]:
+    """Roots in w of Eq. (3) at the points, spread along ``spread_plan``'s ``levels``, written to
+    ``roots`` (N, 8) in canonical order (``polynomial.canonical``; NaN where ``skip``) with
     their ``pairs``, ``rotated`` (N, 9) the polynomials in w, ``rotation`` (index into
-    ROTATIONS), ``close`` (solved by eigenvalues, with two roots within 1e-6 of each other: see
-    ``_close_roots``), and ``stats``."""
+    ROTATIONS), ``close`` (rows solved by eigenvalues or rescued, with two roots within 1e-6 of
+    each other: see ``_close_roots``), and ``stats``."""
     n = len(d1)
     # Every row not skipped is written by some level: only the skipped ones need filling.
-    roots = np.empty((n, 8), dtype=complex)
     roots[skip] = np.nan
     pairs = np.full(n, 4, dtype=np.int8)  # (skipped rows: not to widen their chunk)
     rotated = np.empty((n, 9))
     rotated[skip] = 1.0
     rotation = np.zeros(n, dtype=np.int8)
     close = np.zeros(n, dtype=bool)
-    stats = {"cold": 0, "warm": 0, "certified": 0}
+    stats = {"cold": 0, "warm": 0, "certified": 0, "rescued": 0}
 
     def cold(rows: NDArray[np.intp]) -> None:
         for start in range(0, len(rows), ROOT_CHUNK):
@@ -582,6 +585,30 @@ def spread_roots(tab: Tables, d1: Array, d2: Array, skip: NDArray[np.bool_],
             # Certified rows have distinct roots; these may have a double one.
             close[block] = _close_roots(roots[block].T)
         stats["cold"] += len(rows)
+
+    def rescue(rows: NDArray[np.intp], monic: Array, found: CArray) -> NDArray[np.bool_]:
+        """Newton's method again, from ``rescue_starts``, in the rotation and the canonical order
+        the eigenvalues would have used; returns the rows it certified."""
+        starts, usable = rescue_starts(monic, found)
+        candidates = _candidates(tab, d1[rows], d2[rows])
+        best = best_rotation(candidates)
+        starts = change_rotation(starts, rotation[rows].astype(np.intp), best)
+        chosen = _pick(candidates, best)
+        with np.errstate(all="ignore"):
+            monic = chosen[:, ::-1] / chosen[:, -1:]
+        starts, structure = canonical(starts)
+        # (conjugate pairs that do not match exactly: no structure to iterate)
+        usable &= (structure > 0) | ~starts.imag.any(axis=1)
+        usable &= np.isfinite(monic).all(axis=1) & np.isfinite(starts).all(axis=1)
+        certified, ok = newton_roots(monic[usable], starts[usable], pairs=structure[usable])
+        picked = np.flatnonzero(usable)[ok]
+        done = rows[picked]
+        roots[done], pairs[done] = certified[ok], structure[picked]
+        rotation[done], rotated[done] = best[picked], chosen[picked]
+        close[done] = _close_roots(certified[ok].T)  # as for ``cold`` rows
+        rescued = np.zeros(len(rows), dtype=bool)
+        rescued[picked] = True
+        return rescued
 
     for seeds, parents in levels:
         if (parents < 0).all():
@@ -607,14 +634,16 @@ def spread_roots(tab: Tables, d1: Array, d2: Array, skip: NDArray[np.bool_],
             roots[rows], pairs[rows], rotation[rows], rotated[rows] = found, pairs[parent_rows], rot, chosen
             stats["warm"] += len(rows)
             stats["certified"] += int(ok.sum())
-            failed.append(rows[~ok])
-        # The rows Newton could not certify (about 3.5% on a fine grid), pooled, by eigenvalues:
-        # at ~10 us a row, cheaper than any vectorized rescue tried (Aberth's iteration, or
-        # Newton's from the parent's roots with one pair moved across the real axis).
+            failed.append((rows[~ok], monic[~ok], found[~ok]))
+        # The rows Newton could not certify (about 3.5% on a fine grid), pooled: ``rescue`` (most),
+        # then eigenvalues (~10 us a row) for the rest.
         if failed:
-            cold(np.concatenate(failed))
-    return {"roots": roots, "pairs": pairs, "rotated": rotated, "rotation": rotation,
-            "close": close, "stats": stats}  # type: ignore[dict-item]
+            rows, monic, found = (np.concatenate(column) for column in zip(*failed, strict=True))
+            rescued = rescue(rows, monic, found)
+            stats["rescued"] += int(rescued.sum())
+            cold(rows[~rescued])
+    return {"pairs": pairs, "rotated": rotated, "rotation": rotation, "close": close,
+            "stats": stats}  # type: ignore[dict-item]
 
 
 def batch_solutions(geometry: Geometry, d1: Array, d2: Array, self_motion_tolerance: float,
@@ -644,25 +673,23 @@ def batch_solutions(geometry: Geometry, d1: Array, d2: Array, self_motion_tolera
         size = (biquadratic_size[0] + 4 * d1sq) * (biquadratic_size[1] + 4 * d2sq)
         # (numpy's reduction along a short inner axis is slow: rows of the transposed view instead)
         self_motion[rows] = reduce_rows(np.maximum, np.abs(k).T) <= self_motion_tolerance * size**2
-    # The spread works on the points sorted along the Z curve (positions), results go back by order.
-    order, levels = spread_plan(d1, d2)
-    s1, s2 = d1[order], d2[order]
-    spread = spread_roots(tab, s1, s2, self_motion[order], levels)
-    roots, pairs, rotated, rotation = (spread[key] for key in ("roots", "pairs", "rotated", "rotation"))
-    suspect = np.zeros(n, dtype=bool)
-    suspect[order] = spread["close"]
-    # Rows with as many complex pairs together (one width per chunk), else in Z order.
+    # The roots are kept in ``alpha`` until their rows are back-substituted: another array as
+    # large would cost its first-touch page faults (~0.5 ms a MiB here) and its share of the cache.
+    spread = spread_roots(tab, d1, d2, self_motion, spread_plan(d1, d2), alpha)
+    pairs, rotated, rotation = (spread[key] for key in ("pairs", "rotated", "rotation"))
+    suspect = spread["close"]
+    # Rows with as many complex pairs together (one width per chunk).
     by_structure = np.argsort(-pairs, kind="stable")
     for start in range(0, n, CHUNK):
-        positions = by_structure[start : start + CHUNK]
-        rows = order[positions]
-        structure = pairs[positions]
+        rows = by_structure[start : start + CHUNK]
+        structure = pairs[rows]
         width = 8 - int(structure.min())  # the representatives of each row (see ``canonical``)
-        chunk = _Chunk(tab, rotation[positions].astype(np.intp), s1[positions] ** 2, s2[positions] ** 2)
-        # (``take`` gathers rows several times faster than fancy indexing.)
-        chunk_roots = roots.take(positions, axis=0)
+        chunk = _Chunk(tab, rotation[rows].astype(np.intp), d1[rows] ** 2, d2[rows] ** 2)
+        # (``take`` gathers rows several times faster than fancy indexing; the roots before
+        # alpha[rows] is written.)
+        chunk_roots = alpha.take(rows, axis=0)
         a, b, res = chunk.solutions(np.ascontiguousarray(chunk_roots[:, :width].T),
-                                    rotated.take(positions, axis=0), 8 - 2 * int(structure.max()))
+                                    rotated.take(rows, axis=0), 8 - 2 * int(structure.max()))
         alpha[rows] = expand(a, structure).T
         beta[rows] = expand(b, structure).T
         residual[rows] = expand(res, structure, conjugate=False).T

@@ -11,7 +11,8 @@ near infinity and every root is finite and well scaled.
 Three root finders: ``companion_roots`` (eigenvalues, cold, about 12 us per polynomial),
 ``aberth_roots`` (cold, vectorized) and ``newton_roots`` (warm: from approximations of all eight
 roots, e.g. those of a nearby polynomial, a few Newton steps with a cheap certificate that the eight
-limits are eight distinct roots; the rows it cannot certify are reported for a cold finder).
+limits are eight distinct roots; the rows it cannot certify are reported, and ``rescue_starts``
+turns most of them into new starts for a second try before a cold finder).
 """
 
 from __future__ import annotations
@@ -67,6 +68,17 @@ def rotate(coefficients: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDAr
     best = best_rotation(candidates)
     chosen = np.take_along_axis(candidates, best[..., None, None], axis=-2)[..., 0, :]
     return chosen, ROTATIONS[best]
+
+
+def change_rotation(w: NDArray[np.complex128], old: NDArray[np.intp], new: NDArray[np.intp]
+                    ) -> NDArray[np.complex128]:
+    """Roots w (N, 8) in the variable of ``ROTATIONS[old]`` (per row) re-expressed in that of
+    ``ROTATIONS[new]``: tan(theta - phi) for w = tan(theta), phi = half the change of origin (a
+    real Moebius map: real roots stay real, conjugate pairs conjugate)."""
+    phi = 0.5 * (ROTATIONS[new] - ROTATIONS[old])[:, None]
+    cos, sin = np.cos(phi), np.sin(phi)
+    with np.errstate(all="ignore"):
+        return (w * cos - sin) / (w * sin + cos)
 
 
 def companion_eigenvalues(companion: NDArray[np.float64], finite: bool = False) -> NDArray[np.complex128]:
@@ -244,43 +256,148 @@ def newton_roots(monic: NDArray[np.float64], start: NDArray[np.complex128], max_
         if real_rows > 0 and not z[:real_rows].imag.any():
             reps, radius = _newton_iterate(a, z[:real_rows].real.copy(), max_iterations)
             if real_rows < width:
-                reps_complex, radius_complex = _newton_iterate(a.astype(complex), z[real_rows:],
+                reps_complex, radius_complex = _newton_iterate(a, z[real_rows:],
                                                                max_iterations)
                 reps = np.concatenate((reps, reps_complex))
                 np.maximum(radius, radius_complex, out=radius)
             reps = reps.astype(complex, copy=False)
         else:
-            reps, radius = _newton_iterate(a.astype(complex), z, max_iterations)
+            reps, radius = _newton_iterate(a, z, max_iterations)
         # Disjoint disks of radius 8 |s| around the iterates before the last step: the eight
         # pairwise gaps exceed 18 times the largest step.
         found = expand(reps, pairs)
-        ring = np.concatenate((found, found[: DEGREE // 2]))
-        gap = np.full(count, np.inf)
-        for shift in range(1, DEGREE // 2 + 1):
-            np.minimum(gap, reduce_rows(np.minimum, np.abs(found - ring[shift : shift + DEGREE])), out=gap)
+        # (no pairs: all real, or no structure at all)
+        paired = int(pairs.min()) == int(pairs.max()) > 0
+        gap = smallest_gap_of_representatives(reps, int(pairs[0])) if paired else smallest_gap(found)
         ok = np.isfinite(radius) & (gap > 18.0 * radius)
     return found.T, ok
 
 
-def _newton_iterate(a: NDArray[np.generic], z: NDArray[np.generic], max_iterations: int
-                    ) -> tuple[NDArray[np.generic], NDArray[np.float64]]:
-    """Newton's iteration on the columns of ``z`` (roots, polynomials) for the monic polynomials
-    ``a`` (9, polynomials), in ``z``'s dtype: (the limits or last iterates, radius), ``radius``
-    the largest last step of each converged column (inf where it did not converge)."""
-    count = z.shape[1]
-    reps = np.empty_like(z)
-    radius = np.full(count, np.inf)
-    active = np.arange(count)
-    value, slope = np.empty_like(z), np.empty_like(z)
-    previous = None
-    for iteration in range(max_iterations):
-        np.add(z, a[1], out=value)
-        slope.fill(1.0)
+# The pairs (i, j), i < j, of eight roots, grouped by j (1 to 7), and where each group starts.
+_EARLIER = np.array([(i, j) for j in range(1, DEGREE) for i in range(j)]).T
+_EARLIER_STARTS = np.array([j * (j - 1) // 2 for j in range(1, DEGREE)])
+# A rescue start keeps a root whose Newton step is below this (relative to 1 + |root|); the
+# certificate of ``newton_roots``, run again from the rescued starts, decides.
+_RESCUE_STEP = 1e-6
+
+
+def rescue_starts(monic: NDArray[np.float64], iterates: NDArray[np.complex128]
+                  ) -> tuple[NDArray[np.complex128], NDArray[np.bool_]]:
+    """Starting values for rows ``newton_roots`` could not certify, from its last iterates (N, 8):
+    (starts (N, 8), usable).
+
+    The typical failure is a start from a point across a discriminant curve: a pair of real roots
+    has become complex or the other way round, and six iterates are sound while two are not. A
+    root is sound when its Newton step is small and its disk of radius 9 |step| (the certificate's
+    8 |step|, with a margin) meets no earlier converged root's (a root found twice is kept once).
+    Two unsound roots are replaced by the roots of w^2 - s w + P, s and P the sum and the product
+    of all eight roots (Vieta: -monic[1] and monic[8]) less or divided by the six sound ones'; one
+    unsound root (real, as the others come in pairs) by the sum alone. Rows with no unsound root
+    start from their iterates' Newton steps; rows with more than two are not usable. These are
+    only starts: the rows still have to pass ``newton_roots``' certificate.
+    """
+    z = np.ascontiguousarray(iterates.T)  # (8, N), as in newton_roots
+    a = np.ascontiguousarray(monic.T)
+    with np.errstate(all="ignore"):
+        value = z + a[1]
+        slope = np.ones_like(z)
         for k in range(2, DEGREE + 1):
             slope *= z
             slope += value
             value *= z
             value += a[k]
+        step = value / slope
+        improved = z - step
+        size = np.abs(step)
+        sound = np.isfinite(improved) & (size <= _RESCUE_STEP * (1.0 + np.abs(z)))
+        radius = 9.0 * size
+        # (a root found twice is kept once)
+        earlier, later = _EARLIER
+        meets = np.abs(improved[earlier] - improved[later]) <= radius[earlier] + radius[later]
+        meets &= sound[earlier]
+        sound[1:] &= ~np.logical_or.reduceat(meets, _EARLIER_STARTS, axis=0)
+        unsound = DEGREE - sound.sum(axis=0)
+        kept = np.where(sound, improved, 0.0)
+        total = -a[1] - kept.sum(axis=0)
+        product = a[8] / np.where(sound, improved, 1.0).prod(axis=0)
+        # The six sound roots are real or conjugate pairs: s and P are real up to rounding.
+        half, product = 0.5 * total.real, product.real
+        discriminant = half * half - product
+        root = np.sqrt(np.abs(discriminant))
+        # Real roots without cancellation (q = s/2 + sign(s) sqrt(D), the other P / q), else a pair.
+        large = half + np.copysign(root, half)
+        real = discriminant >= 0
+        first = np.where(real, large, half + 1j * root)
+        second = np.where(real, product / np.where(large != 0, large, 1.0), half - 1j * root)
+        # The unsound positions of each row, in order, get the new roots.
+        starts = improved.copy()
+        rank = np.cumsum(~sound, axis=0) * ~sound
+        for count, position, roots in ((1, 1, total.real), (2, 1, first), (2, 2, second)):
+            replace = (unsound == count) & (rank == position)
+            starts[replace] = np.broadcast_to(roots, starts.shape)[replace]
+        usable = (unsound <= 2) & np.isfinite(starts).all(axis=0)
+    return starts.T, usable
+
+
+def smallest_gap(roots: NDArray[np.complex128]) -> NDArray[np.float64]:
+    """The smallest distance between two of the eight roots, per column of (8, n): root i against
+    root i + shift (cyclically) for shifts 1-3, and against i + 4 for i < 4 only (the other four
+    differences of that shift are the same pairs again)."""
+    half = DEGREE // 2
+    ring = np.concatenate((roots, roots[: half - 1]))
+    gap = reduce_rows(np.minimum, np.abs(roots[:half] - roots[half:]))
+    for shift in range(1, half):
+        np.minimum(gap, reduce_rows(np.minimum, np.abs(roots - ring[shift : shift + DEGREE])), out=gap)
+    return gap
+
+
+def smallest_gap_of_representatives(reps: NDArray[np.complex128], pairs: int) -> NDArray[np.float64]:
+    """``smallest_gap`` of the eight roots from their representatives (canonical order, ``pairs``
+    > 0 complex pairs in every column): the distances to a conjugate are those of the conjugates, so
+    real against real (in float64), real against each upper root, each upper root against its
+    conjugate (2 |Im|), and upper roots against each other and their conjugates: 16 to 22
+    distances rather than 28, the same smallest one."""
+    real_count = DEGREE - 2 * pairs
+    real, upper = reps[:real_count].real, reps[real_count : DEGREE - pairs]
+    distances = [np.abs(real[:-shift] - real[shift:]) for shift in range(1, real_count)]
+    if pairs:
+        distances.append(2.0 * np.abs(upper.imag))
+        if real_count:
+            distances.append(np.abs(real[:, None] - upper[None]).reshape(-1, reps.shape[1]))
+        for shift in range(1, pairs):
+            distances.append(np.abs(upper[:-shift] - upper[shift:]))
+            distances.append(np.abs(upper[:-shift] - np.conj(upper[shift:])))
+    gap = reduce_rows(np.minimum, distances[0])
+    for rows in distances[1:]:
+        np.minimum(gap, reduce_rows(np.minimum, rows), out=gap)
+    return gap
+
+
+def _newton_iterate(a: NDArray[np.float64], z: NDArray[np.generic], max_iterations: int
+                    ) -> tuple[NDArray[np.generic], NDArray[np.float64]]:
+    """Newton's iteration on the columns of ``z`` (roots, polynomials) for the monic polynomials
+    ``a`` (9, polynomials), in ``z``'s dtype: (the limits or last iterates, radius), ``radius``
+    the largest last step of each converged column (inf where it did not converge).
+
+    The converged columns are gathered once, at the end (a scatter into the result at every
+    test cost more than the iteration)."""
+    count = z.shape[1]
+    active = np.arange(count)
+    typed = a.astype(z.dtype, copy=False)  # (numpy adds a float array to a complex one ~2x slower)
+    coefficients = typed
+    value, slope = np.empty_like(z), np.empty_like(z)
+    previous = None
+    limits: list[tuple[NDArray[np.intp], NDArray[np.generic], NDArray[np.float64]]] = []
+    for iteration in range(max_iterations):
+        np.add(z, coefficients[1], out=value)
+        np.add(z, value, out=slope)  # the first Horner step of the slope, from slope = 1
+        value *= z
+        value += coefficients[2]
+        for k in range(3, DEGREE + 1):
+            slope *= z
+            slope += value
+            value *= z
+            value += coefficients[k]
         step = np.divide(value, slope, out=value)
         z -= step
         if iteration < _UNCHECKED:
@@ -299,14 +416,28 @@ def _newton_iterate(a: NDArray[np.generic], z: NDArray[np.generic], max_iteratio
             previous = size
             continue
         done = np.flatnonzero(converged)
-        reps[:, active[done]] = z[:, done]
-        radius[active[done]] = reduce_rows(np.maximum, size[:, done])
+        limits.append((active[done], z.take(done, axis=1), reduce_rows(np.maximum, size).take(done)))
         keep = np.flatnonzero(~converged)
         if not keep.size:
-            return reps, radius
+            break
         active, previous = active[keep], size.take(keep, axis=1)
-        z, a = z.take(keep, axis=1), a.take(keep, axis=1)
+        z = z.take(keep, axis=1)
+        coefficients = typed.take(active, axis=1)
         value, slope = np.empty_like(z), np.empty_like(z)
-    reps[:, active] = z  # the last iterates of the unconverged columns, for a rescue
-    return reps, radius
+    else:  # the last iterates of the unconverged columns, for a rescue
+        limits.append((active, z, np.full(len(active), np.inf)))
+    return _gather(limits, count)
 
+
+def _gather(pieces: list[tuple[NDArray[np.intp], NDArray[np.generic], NDArray[np.float64]]], count: int
+            ) -> tuple[NDArray[np.generic], NDArray[np.float64]]:
+    """(values, radius) of ``count`` columns from pieces (columns, values, radius)."""
+    if len(pieces) == 1 and len(pieces[0][0]) == count:
+        columns, values, radius = pieces[0]
+        return values, radius  # (columns in order: no earlier column left)
+    columns = np.concatenate([piece[0] for piece in pieces])
+    values = np.empty((pieces[0][1].shape[0], count), dtype=pieces[0][1].dtype)
+    values[:, columns] = np.concatenate([piece[1] for piece in pieces], axis=1)
+    radius = np.empty(count)
+    radius[columns] = np.concatenate([piece[2] for piece in pieces])
+    return values, radius

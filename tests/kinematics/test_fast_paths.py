@@ -303,3 +303,76 @@ def test_simple_results_are_in_the_documented_order():
         result = solve(DEFAULT, d1, d2)
         np.testing.assert_array_equal(solver._order(result.alpha, result.beta, result.real), np.arange(8))
         assert result.real.dtype == bool and result.multiplicity.dtype == np.ones(1, dtype=int).dtype
+
+
+def test_rescue_starts_recover_a_pair_that_crossed_the_real_axis():
+    # Six roots found, two real iterates where the polynomial has a complex pair (the real Newton
+    # iteration of a start from across a discriminant curve), and a row that found a root twice:
+    # the rescued starts certify, and are the roots.
+    pair = np.array([0.5 + 0.1j, 0.5 - 0.1j])
+    roots = np.array([np.concatenate([[-3, -1.5, 0.2, 1, 2.5, 4], pair]),
+                      np.concatenate([[-3, -1.5, 0.2, 1, 2.5, 4], [0.45, 0.58]])]).astype(complex)
+    monic = np.array([np.poly(row).real for row in roots])
+    iterates = roots.copy()
+    iterates[0, 6:] = [0.47, 0.53]
+    iterates[1, 7] = iterates[1, 6]
+    starts, usable = polynomial.rescue_starts(monic, iterates)
+    assert usable.all()
+    ordered, structure = polynomial.canonical(starts)
+    found, ok = polynomial.newton_roots(monic, ordered, pairs=structure)
+    assert ok.all()
+    assert (structure == [1, 0]).all()
+    np.testing.assert_allclose(np.sort_complex(found), np.sort_complex(roots), atol=1e-12)
+
+
+def test_rescue_starts_give_up_on_many_unsound_roots():
+    monic = np.poly(np.arange(1.0, 9.0))[None]
+    iterates = np.arange(1.0, 9.0)[None].astype(complex)
+    iterates[0, :4] = 100.0  # four roots lost
+    assert not polynomial.rescue_starts(monic, iterates)[1].any()
+
+
+def test_change_rotation_is_the_change_of_half_angle_origin():
+    rng = np.random.default_rng(17)
+    w = rng.normal(size=(12, 8)) + 1j * rng.normal(size=(12, 8))
+    old, new = np.arange(12) % 4, (np.arange(12) // 4 + np.arange(12)) % 4
+    alpha = polynomial.ROTATIONS[old][:, None] + 2 * np.arctan(w)
+    expected = np.tan((alpha - polynomial.ROTATIONS[new][:, None]) / 2)
+    np.testing.assert_allclose(polynomial.change_rotation(w, old, new), expected, rtol=1e-12, atol=1e-12)
+
+
+def test_smallest_gap_is_the_smallest_pairwise_distance():
+    rng = np.random.default_rng(18)
+    roots = rng.normal(size=(8, 40)) + 1j * rng.normal(size=(8, 40))
+    distances = np.abs(roots[:, None] - roots[None]) + np.where(np.eye(8, dtype=bool), np.inf, 0)[..., None]
+    np.testing.assert_array_equal(polynomial.smallest_gap(roots), distances.min(axis=(0, 1)))
+
+
+def test_spread_roots_are_the_eigenvalues_warm_rescued_or_cold():
+    # Every row of the spread (Newton from a neighbour, rescued, or by eigenvalues) holds the
+    # roots of its polynomial in w, in canonical order with its structure.
+    d1, d2 = np.meshgrid(np.linspace(0.2, 0.4, 120), np.linspace(0.15, 0.35, 120))
+    d1, d2 = d1.ravel(), d2.ravel()
+    tab = forward.tables(DEFAULT)
+    roots = np.empty((d1.size, 8), dtype=complex)
+    spread = forward.spread_roots(tab, d1, d2, np.zeros(d1.size, dtype=bool), forward.spread_plan(d1, d2),
+                                  roots)
+    assert spread["stats"]["rescued"] > 0
+    eigenvalues, pairs = polynomial.canonical(polynomial.companion_roots(spread["rotated"]))
+    np.testing.assert_array_equal(pairs, spread["pairs"])
+    # Each root next to an eigenvalue and each eigenvalue next to a root (Newton's iteration stops
+    # at a predicted error of 1e-9, which the back-substitution's resultant step squares).
+    distances = np.abs(roots[:, :, None] - eigenvalues[:, None, :]) / (1 + np.abs(eigenvalues[:, None, :]))
+    assert distances.min(axis=2).max() <= 1e-8
+    assert distances.min(axis=1).max() <= 1e-8
+
+
+def test_smallest_gap_of_representatives_is_that_of_all_roots():
+    rng = np.random.default_rng(19)
+    for pairs in range(1, 5):
+        real = 8 - 2 * pairs
+        upper = rng.normal(size=(pairs, 30)) + 1j * rng.uniform(0.01, 1, size=(pairs, 30))
+        reps = np.concatenate([rng.normal(size=(real, 30)) + 0j, upper])
+        roots = polynomial.expand(reps, np.full(30, pairs, dtype=np.int8))
+        np.testing.assert_array_equal(polynomial.smallest_gap_of_representatives(reps, pairs),
+                                      polynomial.smallest_gap(roots))
