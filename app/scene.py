@@ -212,10 +212,18 @@ class MechanismScene:
         self,
         scene_api: viser.SceneApi,
         atomic: Callable[[], AbstractContextManager[object]] | None = None,
+        flush: Callable[[], None] | None = None,
     ) -> None:
-        """``atomic`` (e.g. ``ClientHandle.atomic``) makes each update land in one frame."""
+        """``atomic`` (e.g. ``ClientHandle.atomic``) makes each update land in one frame;
+        ``flush`` (e.g. ``ClientHandle.flush``) sends it at once.
+
+        Why flush: viser sends in windows, and a message that comes after a quiet spell waits one
+        window (1/60 s) before it goes out; an isolated change's pose then reached the page some
+        20 ms after its frame, too late to be drawn in the frame that shows its plots.
+        """
         self._api = scene_api
         self._atomic = atomic if atomic is not None else nullcontext
+        self._flush = flush if flush is not None else _nothing
         self._lock = threading.Lock()
         self._geometry: Geometry | None = None
         self._handles: dict[str, viser.SceneNodeHandle] = {}
@@ -244,6 +252,7 @@ class MechanismScene:
                     self._rebuild(geometry, states)
                 for name, state in states.items():
                     self._apply(name, state)
+            self._flush()
 
     def remove(self) -> None:
         """Remove every node; a later :meth:`show` draws the mechanism again."""
@@ -319,6 +328,10 @@ class MechanismScene:
             if state.opacity != sent.opacity:
                 handle.opacity = state.opacity
         self._sent[name] = state
+
+
+def _nothing() -> None:
+    pass
 
 
 # ---- sizes and shapes -------------------------------------------------------------------------

@@ -93,17 +93,17 @@ ANTIALIAS_SHIM = b"""<script>(() => {
 # frame while the student orbits the view, and spaces the others (the settle window's tail, the
 # heartbeat) LEAN_GAP_MS apart. The page (static/js/state.js) steers it through
 # ``window.upslabFrames``: ``stream()`` while a drag streams states (scene frames at most every
-# STREAM_GAP_MS: the plots come first), ``hold()`` from a change sent until its plots are drawn
-# (no 3D frame in the frame that shows them; a hold ends by itself after HOLD_MS), ``release()``.
+# STREAM_GAP_MS: the plots come first), ``settle()`` for a final state (its scene frame at once:
+# drawn in the animation frame that draws its plots, after them, so both are painted together).
 FRAMES_SHIM = b"""<script>(() => {
   if (new URLSearchParams(location.search).get("frames") !== "lean") return;
   const FRESH_FRAMES = 2, LEAN_GAP_MS = 250, STREAM_GAP_MS = 250, STREAM_MS = 300;
-  const INTERACTION_MS = 400, HOLD_MS = 400;
+  const INTERACTION_MS = 400;
   const raf = window.requestAnimationFrame.bind(window);
   const caf = window.cancelAnimationFrame.bind(window);
   const now = () => performance.now();
   let fresh = FRESH_FRAMES; // frames still owed to the newest scene message
-  let interactiveUntil = 0, streamUntil = 0, heldUntil = 0, holdTimer = 0;
+  let interactiveUntil = 0, streamUntil = 0;
   let lastFrame = -Infinity, lastStamp = null, nextId = 1;
   const pending = new Map(); // our id -> {raf} (asked for) | {fire, timer} (waiting)
   const run = (id, callback) => (stamp) => {
@@ -111,11 +111,10 @@ FRAMES_SHIM = b"""<script>(() => {
     if (stamp !== lastStamp) { lastStamp = stamp; lastFrame = now(); fresh = Math.max(0, fresh - 1); }
     callback(stamp);
   };
-  /** When the next 3D frame may be drawn (Infinity: held until release). */
+  /** When the next 3D frame may be drawn. */
   const due = () => {
     const t = now();
     if (t < interactiveUntil) return t; // the student orbits the view
-    if (t < heldUntil) return Infinity;
     if (fresh) return t < streamUntil && fresh === FRESH_FRAMES ? lastFrame + STREAM_GAP_MS : t;
     return lastFrame + LEAN_GAP_MS;
   };
@@ -123,7 +122,7 @@ FRAMES_SHIM = b"""<script>(() => {
     clearTimeout(entry.timer);
     const wait = due() - now();
     if (wait <= 0) entry.fire();
-    else if (wait < Infinity) entry.timer = setTimeout(entry.fire, wait);
+    else entry.timer = setTimeout(entry.fire, wait);
   };
   window.requestAnimationFrame = (callback) => {
     const id = nextId++;
@@ -142,18 +141,8 @@ FRAMES_SHIM = b"""<script>(() => {
   };
   // The render loop asks for a frame once and waits: frames waiting are planned again.
   const replan = () => { for (const entry of pending.values()) if (!entry.raf) plan(entry); };
-  const release = () => { heldUntil = 0; streamUntil = 0; clearTimeout(holdTimer); replan(); };
-  const hold = () => {
-    heldUntil = now() + HOLD_MS;
-    clearTimeout(holdTimer);
-    holdTimer = setTimeout(release, HOLD_MS);
-    for (const [id, entry] of pending) { // asked for but not drawn yet: wait too
-      if (!entry.raf) continue;
-      caf(entry.raf);
-      pending.set(id, { fire: entry.fire, timer: 0 });
-    }
-  };
-  window.upslabFrames = { stream() { streamUntil = now() + STREAM_MS; }, hold, release };
+  const settle = () => { streamUntil = 0; replan(); };
+  window.upslabFrames = { stream() { streamUntil = now() + STREAM_MS; }, settle };
   const interact = () => { interactiveUntil = now() + INTERACTION_MS; replan(); };
   for (const type of ["pointerdown", "pointermove", "wheel", "keydown", "touchstart", "touchmove"]) {
     window.addEventListener(type, (event) => {
@@ -228,9 +217,18 @@ class ViserBridge:
         # Hiding the button is cosmetic: any client could still send the request that opens a
         # public tunnel to share.viser.studio. Without a handler the request is ignored.
         server._websock_server.unregister_handler(viser_messages.ShareUrlRequest)
-        # The mechanism floats (no ground): shadows add little, and viser's default light renders
-        # three shadow cascades every frame.
-        server.scene.configure_default_lights(enabled=True, cast_shadow=False)
+        # Lighting that is cheap in software WebGL (no GPU: every 3D frame is drawn on the CPU and
+        # the page's main thread waits for it): no environment map (image-based lighting samples
+        # it per pixel; without it a frame took 6 ms instead of 9.5 on SwiftShader) and no
+        # shadows (the mechanism floats, no ground; viser's default light renders three shadow
+        # cascades). A sky/ground hemisphere light and one key light from the camera's side keep
+        # the solids shaded and readable (more contrast than the environment map gave).
+        server.scene.configure_default_lights(enabled=False, cast_shadow=False)
+        server.scene.configure_environment_map(None)
+        server.scene.add_light_hemisphere("/lights/sky", sky_color=(255, 255, 255),
+                                          ground_color=(110, 110, 120), intensity=1.8,
+                                          position=(0.0, 0.0, 1.0))
+        server.scene.add_light_directional("/lights/key", intensity=2.2, position=(0.6, -1.0, 1.4))
         server.gui.main_panel.minimize()  # nothing for students in it; they can still expand it
         server.initial_camera.position = (0.42, -0.52, 0.34)  # laboratory size: r ~ 0.3 m
         server.initial_camera.look_at = (0.0, 0.0, 0.14)
@@ -287,7 +285,7 @@ class ViserBridge:
             pending = self._pending.pop(token, None) if token else None
             if pending is None:
                 return  # not opened through the bridge: no session, no mechanism
-            scene = MechanismScene(client.scene, client.atomic)
+            scene = MechanismScene(client.scene, client.atomic, client.flush)
             self._clients[client.client_id] = _Client(pending.session, scene)
             callbacks = tuple(self._callbacks)
         for callback in callbacks:

@@ -11,8 +11,8 @@ wrapped to timestamp each step with ``performance.timeOrigin + performance.now()
 iframe (same origin) gets an init script that timestamps each message its websocket worker
 passes to the page. "On screen" is the first animation frame after the drawing finished: for
 the plots, the rAF after ``store._render``'s panels (Plotly's promises) settled; for the 3D view,
-the second rAF in the iframe after the scene message (applied in one frame, painted, then the
-next frame starts).
+the rAF in the iframe after the first frame viser drew after the scene message (its render loop's
+animation frame callback; frames the page holds back do not count), i.e. that frame was painted.
 
 0. The server alone: set_lengths / set_geometry -> frame over a raw websocket (no browser).
 1. d1 slider -> all five plots (p2, p4, p5, p7, p8) redrawn and the 3D pose updated, one update
@@ -80,17 +80,30 @@ INIT_JS = r"""
   const now = () => performance.timeOrigin + performance.now();
   const raf = window.requestAnimationFrame.bind(window);
   const log = window.__viserlog = { messages: [], appRafs: 0 };
-  window.requestAnimationFrame = (callback) => { log.appRafs += 1; return raf(callback); };
   const notify = () => { try { window.parent.__benchNotify && window.parent.__benchNotify(); } catch (e) {} };
+  // The scene messages not drawn yet: the first animation frame callback of viser's own that runs
+  // after a message draws it (viser's render loop; the page may hold those frames back for a while),
+  // the next animation frame then starts after that frame was painted.
+  let undrawn = [];
+  window.requestAnimationFrame = (callback) => {
+    log.appRafs += 1;
+    return raf((stamp) => {
+      const drawn = undrawn;
+      undrawn = [];
+      try { return callback(stamp); } finally {
+        for (const rec of drawn) { rec.drawn = now(); raf(() => { rec.screen = now(); notify(); }); }
+      }
+    });
+  };
   const Base = window.Worker;
   if (!Base) return;
   window.Worker = class extends Base {
     constructor(...args) {
       super(...args);
       this.addEventListener('message', () => {
-        const rec = { t: now(), screen: null };
+        const rec = { t: now(), drawn: null, screen: null };
         log.messages.push(rec);
-        raf(() => raf(() => { rec.screen = now(); notify(); }));
+        undrawn.push(rec);
       });
     }
   };

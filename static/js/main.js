@@ -29,7 +29,6 @@ function boot() {
       controls?.markInvalid(error.field);
     },
     onState: (state) => store.setConnection(state),
-    onAsk: () => store.expectFrame(),
   });
 
   const localError = (error) => store.setError({ ...error, local: true });
@@ -67,9 +66,8 @@ function boot() {
   // While newer lengths or a newer geometry are on their way, the heavy plots other than p2 are
   // drawn less often; every plot draws in its own task (see state.js).
   store.superseded = () => connection.awaiting("set_lengths") || connection.awaiting("set_geometry");
-  store.holdViews = () => viewer.holdFrames();
-  store.releaseViews = () => viewer.releaseFrames();
   store.streamViews = () => viewer.streamFrames();
+  store.settleViews = () => viewer.settleFrames();
   store.beforeDraw = () => connection.flushLatest();
   const deferrable = new Set([alphaPlane, betaPlane, polynomial, constraints]);
   for (const panel of [status, viewer, dplane, controls, alphaPlane, betaPlane, chooser, polynomial, constraints]) {

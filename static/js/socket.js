@@ -20,13 +20,12 @@ const BUSY_BYTES = 64 * 1024;
 const RESTORE_TIMEOUT_MS = 5000; // show whatever the server sends if the restore never completes
 
 export class Connection {
-  constructor({ url, onWelcome, onFrame, onError, onState, onAsk }) {
+  constructor({ url, onWelcome, onFrame, onError, onState }) {
     this.url = url;
     this.onWelcome = onWelcome;
     this.onFrame = onFrame;
     this.onError = onError;
     this.onState = onState;
-    this.onAsk = onAsk;       // a new state was asked for while none was on its way
     this.ws = null;
     this.ready = false;       // welcome received on the current socket
     this.pending = new Map(); // type -> newest message (latest-wins)
@@ -201,9 +200,7 @@ export class Connection {
       if (this._onHand(message)) {
         this.asking.delete(message.type);
       } else {
-        const idle = this.asking.size === 0;
         this.asking.set(message.type, message);
-        if (idle) this.onAsk?.();
       }
     } else if (message.type === "load_preset" || message.type === "reset") {
       this.asking.clear(); // a new state: whatever was asked before is superseded by it

@@ -5,9 +5,10 @@
 // Rendering keeps up with a drag by drawing only what the student will still see, and the page
 // stays responsive while it draws (one Plotly.react is 10-20 ms in software rendering):
 // - a state that answers the newest message sent (an isolated change, the final state of a drag)
-//   is drawn in one go, the plots first; the 3D view's frames wait until those plots are on
-//   screen (with software WebGL a 3D frame blocks the page while it is drawn, and would otherwise
-//   land in the frame that shows the plots); input waiting for the frame is sent before it draws;
+//   is drawn in one go, the plots first; its 3D pose (the server flushes it right behind the
+//   frame) is drawn in the same animation frame, after the plots, so both reach the screen
+//   together (holding the 3D frame back until the plots were painted cost two frames more);
+//   input waiting for the frame is sent before it draws;
 // - a superseded state (a newer d or geometry was sent and its frame is on its way) draws the
 //   plots one per task, so a pointer move, the next frame or the 3D view gets in between; when a
 //   newer frame has arrived meanwhile, the pass stops and the next one draws the newest state.
@@ -39,16 +40,13 @@ export class Store {
     this._timer = 0;
     this._timerDue = 0;
     this._pass = 0;           // the current drawing pass (a newer one ends an older one)
-    this._holds = 0;          // holds of the 3D view so far (the newest one is ended by a pass)
-    this._held = false;       // the newest hold is not released yet
     // Set by main.js from the connection: is a newer state on its way (a newer d or geometry was
     // sent and its frame has not come yet).
     this.superseded = () => false;
-    // Set by main.js: keep the 3D view's frames out of the frame that shows a final state's plots
-    // (with software WebGL a 3D frame blocks the page until it is drawn) / let them in again.
-    this.holdViews = () => {};
-    this.releaseViews = () => {};
-    this.streamViews = () => {}; // a drag streams states: the 3D view draws less often
+    // Set by main.js: a drag streams states: the 3D view draws less often / a final state: its
+    // 3D frame draws at once.
+    this.streamViews = () => {};
+    this.settleViews = () => {};
     this.beforeDraw = () => {};  // set by main.js: send the input waiting for this frame first
   }
 
@@ -78,9 +76,8 @@ export class Store {
     if (frame.trails) this._adoptTrails(frame.trails);
     else if (frame.solutions) this._extendTrails(frame.solutions);
     if (this.error && (this.error.local || frame.seq > (this.error.seq ?? -1))) this.setError(null);
-    // The newest state (the end of a drag, an isolated change): the 3D view waits until its plots
-    // are on screen, so neither delays the other's frame.
-    if (!this.superseded()) this._hold();
+    // The newest state (the end of a drag, an isolated change): its 3D frame is not spaced out.
+    if (!this.superseded()) this.settleViews();
     this._schedule();
   }
 
@@ -181,7 +178,6 @@ export class Store {
     this._scheduled = false;
     this.beforeDraw();
     const pass = ++this._pass;
-    const holding = this._held ? this._holds : 0; // the hold of the 3D view this pass ends
     const changed = this._changed;
     this._changed = new Set();
     for (const entry of this._panels) for (const key of changed) entry.pending.add(key);
@@ -212,10 +208,7 @@ export class Store {
       // in); one that is not draws in one go (fastest to the screen) unless input is waiting.
       if (entry.heavy && drew && (superseded || inputPending())) {
         await nextTask();
-        if (pass !== this._pass || (this.state.seq ?? -1) !== seq) { // the next pass draws the newest
-          this._release(holding);
-          return;
-        }
+        if (pass !== this._pass || (this.state.seq ?? -1) !== seq) return; // the next pass draws the newest
         superseded = this.superseded();
         if (held(entry)) continue;
       }
@@ -238,32 +231,7 @@ export class Store {
     if (deferred) this._later(deferred);
     await Promise.allSettled(drawing);
     if (pass !== this._pass) return;
-    this._release(holding);
     if (!this._panels.some((entry) => entry.pending.size) && seq > this.renderedSeq) this.renderedSeq = seq;
-  }
-
-  /** A change was just sent: its frame is the next state to show (the 3D view's frames wait
-   *  until that state's plots are on screen; see _hold). */
-  expectFrame() {
-    this._hold();
-  }
-
-  _hold() {
-    this._holds += 1;
-    this._held = true;
-    this.holdViews();
-  }
-
-  /** End hold number ``holding``: the 3D view draws again from the next animation frame on
-   *  (this one paints the plots), unless a newer hold came meanwhile (its pass ends that one). */
-  _release(holding) {
-    const current = () => this._held && holding === this._holds;
-    if (!holding || !current()) return;
-    requestAnimationFrame(() => {
-      if (!current()) return;
-      this._held = false;
-      this.releaseViews();
-    });
   }
 }
 

@@ -172,3 +172,28 @@ def test_node_states_is_pure_and_complete() -> None:
 def test_angles_must_be_real_numbers(bad: object) -> None:
     with pytest.raises((TypeError, ValueError)):
         node_states(GEOMETRY, bad, 0.0, True)  # type: ignore[arg-type]
+
+
+def test_each_update_goes_out_at_once(server: viser.ViserServer) -> None:
+    """The update is flushed after its atomic block: viser would otherwise hold a message that
+    comes after a quiet spell for one send window (1/60 s), and the page would draw the pose a
+    frame after its plots."""
+    events: list[str] = []
+
+    class Atomic:
+        def __enter__(self) -> None:
+            events.append("atomic")
+
+        def __exit__(self, *exc: object) -> None:
+            events.append("end")
+
+    mech = MechanismScene(server.scene, Atomic, lambda: events.append("flush"))
+    try:
+        mech.show(GEOMETRY, 0.1, 0.2, True)
+        mech.show(GEOMETRY, 0.3, 0.2, True)
+        assert events == ["atomic", "end", "flush"] * 2
+        mech.close()
+        mech.show(GEOMETRY, 0.5, 0.2, True)  # closed: nothing is sent, nothing to flush
+        assert events == ["atomic", "end", "flush"] * 2
+    finally:
+        mech.close()

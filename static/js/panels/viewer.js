@@ -33,9 +33,8 @@ export function createViewer(root) {
 
   return {
     hook,
-    holdFrames() { frames()?.hold(); },
-    releaseFrames() { frames()?.release(); },
     streamFrames() { frames()?.stream(); },
+    settleFrames() { frames()?.settle(); },
     update(state, changed, store) {
       if (changed.has("welcome") && store.welcome?.viser_url) {
         // Same URL after a reconnect: keep the running viewer instead of reloading it.
