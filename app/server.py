@@ -19,6 +19,8 @@ from typing import Any
 
 import uvicorn
 
+from app.compression import uvicorn_options
+
 # Open websockets get this long to close after SIGTERM before uvicorn drops them.
 GRACEFUL_SHUTDOWN_SECONDS = 5
 
@@ -133,6 +135,7 @@ def serve(host: str | None = None, port: int | None = None) -> None:
     server = _Server(uvicorn.Config(
         app, host=host, port=port, log_config=config, log_level=settings.log_level.lower(),
         ws_max_size=64 * 1024, timeout_graceful_shutdown=GRACEFUL_SHUTDOWN_SECONDS,
+        **uvicorn_options(settings.ws_compression),
         access_log=logging.getLogger("uvicorn.access").isEnabledFor(logging.INFO)))
     server.run()
     if not server.started:  # e.g. the port is taken: uvicorn logged why

@@ -8,9 +8,13 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Literal
 
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+# How websocket messages are compressed (app/compression.py).
+Compression = Literal["huffman", "deflate", "off"]
 
 
 class Settings(BaseSettings):
@@ -41,6 +45,8 @@ class Settings(BaseSettings):
     # One computation (a REST answer, a frame's kinematics) may take this long; then the request gets
     # an error naming the geometry and the session keeps its last good state.
     compute_budget_seconds: float = Field(10.0, gt=0)
+    # Websocket compression (app/compression.py): Huffman coding only, uvicorn's deflate, or none.
+    ws_compression: Compression = "huffman"
     # Websocket text frames longer than this are refused with an error message.
     max_message_bytes: int = Field(16 * 1024, ge=256)
     # REST request bodies longer than this are refused (413) before they are read whole.
