@@ -13,13 +13,14 @@ pytest do; without workers (:class:`app.lab.Lab` falls back) everything runs in 
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import multiprocessing
 import os
-import queue
 import signal
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Hashable
 from concurrent.futures import Future
 from concurrent.futures import TimeoutError as FutureTimeout
@@ -195,12 +196,14 @@ class _Worker:
             self.connection.recv()
             self._ready = True
 
-    def call(self, function: Callable[..., Any], args: tuple[Any, ...], budget: float | None
-             ) -> tuple[bool, Any]:
-        """``(ok, result or exception)``; ``FutureTimeout`` past ``budget``, ``EOFError``/``OSError``
-        if the process died."""
+    def send(self, request: tuple[Callable[..., Any], tuple[Any, ...]]) -> None:
+        """Start ``function(*args)`` (``EOFError``/``OSError`` if the process died)."""
         self.wait_ready()
-        self.connection.send((function, args))
+        self.connection.send(request)
+
+    def receive(self, budget: float | None) -> tuple[bool, Any]:
+        """``(ok, result or exception)`` of the call sent; ``FutureTimeout`` past ``budget``,
+        ``EOFError``/``OSError`` if the process died."""
         if not self.connection.poll(budget):
             raise FutureTimeout
         return self.connection.recv()
@@ -213,6 +216,19 @@ class _Worker:
         if self.process.is_alive():
             self.process.kill()
             self.process.join(1)
+
+
+Request = tuple[Callable[..., Any], tuple[Any, ...]]
+
+
+class _Handoff:
+    """A thread's place in the queue for a worker, with its call (see ``WorkerPool._checkout``)."""
+
+    def __init__(self, request: Request) -> None:
+        self.request = request
+        self.given = threading.Event()
+        self.worker: _Worker | None = None  # None when the pool closed meanwhile
+        self.sent: bool | BaseException = False  # sent by the releasing thread (or why not)
 
 
 class WorkerPool:
@@ -231,7 +247,8 @@ class WorkerPool:
         self.budget = budget
         self._context = multiprocessing.get_context("spawn")
         self._lock = threading.Lock()
-        self._idle: queue.SimpleQueue[_Worker | None] = queue.SimpleQueue()
+        self._idle: list[_Worker] = []
+        self._waiting: deque[_Handoff] = deque()  # threads waiting for a worker, first come first
         self._workers: set[_Worker] = set()
         self._started = self._closed = False
         self.recycled = 0  # workers replaced after a timeout or a death
@@ -250,14 +267,44 @@ class WorkerPool:
     def _spawn(self) -> None:  # with self._lock held
         worker = _Worker(self._context)
         self._workers.add(worker)
-        self._idle.put(worker)
+        self._release(worker, locked=True)
 
-    def _checkout(self) -> _Worker:
-        worker = self._idle.get()
-        if worker is None:  # closed: pass the news on to the next waiting thread
-            self._idle.put(None)
+    def _checkout(self, request: Request) -> tuple[_Worker, bool | BaseException]:
+        """An idle worker, or the first one released after the threads already waiting got theirs;
+        and whether ``request`` was sent to it already (or the error sending it raised).
+
+        First come, first served: a thread that releases a worker and asks again at once must not
+        take it back from a thread that has waited (a plain queue lets it: under load a frame then
+        waited seconds for a worker that computed others' frames in milliseconds). And a worker
+        never waits for a thread: the releasing thread sends it the next waiting call at once (the
+        waiting thread may need milliseconds to get the GIL back).
+        """
+        with self._lock:
+            if self._closed:
+                raise BrokenProcessPool("the worker pool is closed")
+            if self._idle and not self._waiting:
+                return self._idle.pop(), False
+            handoff = _Handoff(request)
+            self._waiting.append(handoff)
+        handoff.given.wait()
+        if handoff.worker is None:
             raise BrokenProcessPool("the worker pool is closed")
-        return worker
+        return handoff.worker, handoff.sent
+
+    def _release(self, worker: _Worker, locked: bool = False) -> None:
+        """Give ``worker`` the longest-waiting thread's call, or keep it idle."""
+        with contextlib.nullcontext() if locked else self._lock:
+            handoff = self._waiting.popleft() if self._waiting else None
+            if handoff is None:
+                self._idle.append(worker)
+                return
+        try:
+            worker.send(handoff.request)
+            handoff.sent = True
+        except BaseException as error:  # the waiting thread deals with it, as with its own send
+            handoff.sent = error
+        handoff.worker = worker
+        handoff.given.set()
 
     def _replace(self, worker: _Worker) -> None:
         """Kill ``worker`` (a runaway computation cannot be cancelled otherwise) and spawn another."""
@@ -270,10 +317,15 @@ class WorkerPool:
 
     def _call(self, function: Callable[..., T], *args: Any) -> T:
         self._ensure_started()
+        request = (function, args)
         for attempt in (1, 2):
-            worker = self._checkout()
+            worker, sent = self._checkout(request)
             try:
-                ok, value = worker.call(function, args, self.budget)
+                if isinstance(sent, BaseException):
+                    raise sent
+                if not sent:
+                    worker.send(request)
+                ok, value = worker.receive(self.budget)
             except FutureTimeout:
                 log.warning("a computation exceeded its budget of %gs; replacing its worker process",
                             self.budget)
@@ -285,9 +337,9 @@ class WorkerPool:
                     raise BrokenProcessPool("the worker processes keep failing") from None
                 continue
             except BaseException:  # e.g. arguments that do not pickle: the worker is fine
-                self._idle.put(worker)
+                self._release(worker)
                 raise
-            self._idle.put(worker)
+            self._release(worker)
             if ok:
                 return value
             raise value
@@ -302,21 +354,29 @@ class WorkerPool:
     def start(self) -> None:
         """Spawn the workers now and wait until each has started (imports and warm-up: a second)."""
         self._ensure_started()
-        workers = [self._checkout() for _ in range(self.processes)]
+        # Every worker at once (a no-op call for those handed over busy: their answer is read).
+        workers = [self._checkout((abs, (0,))) for _ in range(self.processes)]
         try:
-            for worker in workers:
-                worker.wait_ready()
-        except (EOFError, OSError) as error:
+            for worker, sent in workers:
+                if isinstance(sent, BaseException):
+                    raise sent
+                if sent:
+                    worker.receive(START_SECONDS)
+                else:
+                    worker.wait_ready()
+        except (EOFError, OSError, FutureTimeout) as error:
             raise BrokenProcessPool(f"a worker process failed to start: {error}") from None
         finally:
-            for worker in workers:
-                self._idle.put(worker)
+            for worker, _ in workers:
+                self._release(worker)
 
     def close(self) -> None:
         with self._lock:
             self._closed = True
             workers, self._workers = list(self._workers), set()
-        self._idle.put(None)  # wakes a thread waiting for a worker; it wakes the next
+            waiting, self._waiting = list(self._waiting), deque()
+        for handoff in waiting:  # threads waiting for a worker: the pool is closed
+            handoff.given.set()
         for worker in workers:
             worker.stop()
 

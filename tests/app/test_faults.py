@@ -17,6 +17,7 @@ import threading
 import time
 import warnings
 from collections.abc import Iterator
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 import httpx
@@ -443,6 +444,48 @@ def test_the_worker_pool_kills_a_runaway_computation_and_goes_on() -> None:
         assert time.monotonic() - started < 2 and pool.recycled == 1
         pool.start()  # the next call would spawn the new pool (a second or so: more than this budget)
         assert pool._call(abs, -3) == 3  # a fresh pool: the runaway process is gone
+    finally:
+        pool.close()
+
+
+def test_a_released_worker_goes_to_the_thread_that_waited_first() -> None:
+    # Under load a thread that releases a worker and asks again at once must not take it back
+    # from one that waited (it did: frames then waited seconds); and the waiting call is sent to
+    # the worker by the releasing thread, so the worker does not wait for the waiter to wake up.
+    pool = WorkerPool(1)
+    try:
+        pool.start()
+        worker, sent = pool._checkout((abs, (0,)))
+        assert sent is False
+        results: list[int] = []
+        waiter = threading.Thread(target=lambda: results.append(pool._call(abs, -3)))
+        waiter.start()
+        deadline = time.monotonic() + 5
+        while not pool._waiting:
+            assert time.monotonic() < deadline, "the second call did not wait"
+            time.sleep(0.01)
+        pool._release(worker)
+        assert not pool._idle and not pool._waiting  # handed over with its call, not left idle
+        waiter.join(5)
+        assert results == [3] and pool._call(abs, -4) == 4
+        # A thread still waiting when the pool closes is told so.
+        worker, _ = pool._checkout((abs, (0,)))
+        failures: list[BaseException] = []
+
+        def wait_for_a_worker() -> None:
+            try:
+                pool._call(abs, -5)
+            except BaseException as error:
+                failures.append(error)
+
+        late = threading.Thread(target=wait_for_a_worker)
+        late.start()
+        while not pool._waiting:
+            assert time.monotonic() < deadline + 5, "the third call did not wait"
+            time.sleep(0.01)
+        pool.close()
+        late.join(5)
+        assert len(failures) == 1 and isinstance(failures[0], BrokenProcessPool)
     finally:
         pool.close()
 
