@@ -317,7 +317,8 @@ def server() -> Iterator[tuple[str, subprocess.Popen[bytes]]]:
     ARTIFACTS.mkdir(exist_ok=True)
     log = ARTIFACTS / "bench-browser-server.log"
     command = [sys.executable, "-m", "uvicorn", "app.main:create_app", "--factory",
-               "--host", "127.0.0.1", "--port", str(port), "--log-level", "warning"]
+               "--host", "127.0.0.1", "--port", str(port), "--log-level", "warning",
+               "--timeout-graceful-shutdown", "5"]  # as upslab serve: SIGTERM always ends it
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     with log.open("wb") as out:
         # Its own process group: the compute workers it spawns go down with it.
