@@ -13,7 +13,6 @@ pytest do; without workers (:class:`app.lab.Lab` falls back) everything runs in 
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import multiprocessing
 import os
@@ -178,6 +177,9 @@ def _serve(connection: Connection) -> None:
             connection.send((False, RuntimeError(f"{type(error).__name__}: {error}")))
 
 
+Request = tuple[Callable[..., Any], tuple[Any, ...]]  # function, args
+
+
 class _Worker:
     """One spawned worker process and the pipe to it; used by one thread at a time."""
 
@@ -186,17 +188,17 @@ class _Worker:
         self.process = context.Process(target=_serve, args=(child,), name="upslab-worker", daemon=True)
         self.process.start()
         child.close()
-        self._ready = False
+        self.ready = False  # it said it has started (imports and warm-up done)
 
     def wait_ready(self) -> None:
         """Block until the worker has started (raises ``EOFError`` if it died on the way)."""
-        if not self._ready:
+        if not self.ready:
             if not self.connection.poll(START_SECONDS):
                 raise EOFError(f"the worker did not start within {START_SECONDS:g} s")
             self.connection.recv()
-            self._ready = True
+            self.ready = True
 
-    def send(self, request: tuple[Callable[..., Any], tuple[Any, ...]]) -> None:
+    def send(self, request: Request) -> None:
         """Start ``function(*args)`` (``EOFError``/``OSError`` if the process died)."""
         self.wait_ready()
         self.connection.send(request)
@@ -216,9 +218,6 @@ class _Worker:
         if self.process.is_alive():
             self.process.kill()
             self.process.join(1)
-
-
-Request = tuple[Callable[..., Any], tuple[Any, ...]]
 
 
 class _Handoff:
@@ -261,13 +260,14 @@ class WorkerPool:
             # One BLAS thread per worker: the pool is the parallelism (an administrator's setting wins).
             for variable in BLAS_THREAD_VARIABLES:
                 os.environ.setdefault(variable, "1")
-            for _ in range(self.processes):
-                self._spawn()
+            spawned = [self._spawn() for _ in range(self.processes)]
+        for worker in spawned:
+            self._release(worker)
 
-    def _spawn(self) -> None:  # with self._lock held
+    def _spawn(self) -> _Worker:  # with self._lock held; the caller releases it, after the lock
         worker = _Worker(self._context)
         self._workers.add(worker)
-        self._release(worker, locked=True)
+        return worker
 
     def _checkout(self, request: Request) -> tuple[_Worker, bool | BaseException]:
         """An idle worker, or the first one released after the threads already waiting got theirs;
@@ -291,18 +291,22 @@ class WorkerPool:
             raise BrokenProcessPool("the worker pool is closed")
         return handoff.worker, handoff.sent
 
-    def _release(self, worker: _Worker, locked: bool = False) -> None:
-        """Give ``worker`` the longest-waiting thread's call, or keep it idle."""
-        with contextlib.nullcontext() if locked else self._lock:
+    def _release(self, worker: _Worker) -> None:
+        """Give ``worker`` the longest-waiting thread's call, or keep it idle.
+
+        A worker still starting is handed over unsent: the waiting thread waits for its start
+        (a second), not the releasing one."""
+        with self._lock:
             handoff = self._waiting.popleft() if self._waiting else None
             if handoff is None:
                 self._idle.append(worker)
                 return
-        try:
-            worker.send(handoff.request)
-            handoff.sent = True
-        except BaseException as error:  # the waiting thread deals with it, as with its own send
-            handoff.sent = error
+        if worker.ready:
+            try:
+                worker.send(handoff.request)
+                handoff.sent = True
+            except BaseException as error:  # the waiting thread deals with it, as with its own send
+                handoff.sent = error
         handoff.worker = worker
         handoff.given.set()
 
@@ -312,8 +316,9 @@ class WorkerPool:
         with self._lock:
             self._workers.discard(worker)
             self.recycled += 1
-            if not self._closed:
-                self._spawn()
+            spawned = None if self._closed else self._spawn()
+        if spawned is not None:
+            self._release(spawned)
 
     def _call(self, function: Callable[..., T], *args: Any) -> T:
         self._ensure_started()

@@ -490,6 +490,29 @@ def test_a_released_worker_goes_to_the_thread_that_waited_first() -> None:
         pool.close()
 
 
+def test_a_worker_still_starting_is_handed_over_unsent() -> None:
+    # The releasing thread (e.g. the one whose call ran over budget and replaced its worker) must
+    # not wait a second for the new worker's start: the waiting thread does.
+    pool = WorkerPool(1)
+    try:
+        pool._ensure_started()
+        worker, sent = pool._checkout((abs, (0,)))
+        assert sent is False and not worker.ready
+        results: list[int] = []
+        waiter = threading.Thread(target=lambda: results.append(pool._call(abs, -3)))
+        waiter.start()
+        deadline = time.monotonic() + 5
+        while not pool._waiting:
+            assert time.monotonic() < deadline, "the second call did not wait"
+            time.sleep(0.01)
+        pool._release(worker)
+        assert not worker.ready  # not waited for by the releasing thread
+        waiter.join(10)
+        assert results == [3] and worker.ready
+    finally:
+        pool.close()
+
+
 def test_worker_processes_run_one_blas_thread_each() -> None:
     pool = WorkerPool(1)
     try:
