@@ -299,13 +299,8 @@ def rescue_starts(monic: NDArray[np.float64], iterates: NDArray[np.complex128]
     z = np.ascontiguousarray(iterates.T)  # (8, N), as in newton_roots
     a = np.ascontiguousarray(monic.T)
     with np.errstate(all="ignore"):
-        value = z + a[1]
-        slope = np.ones_like(z)
-        for k in range(2, DEGREE + 1):
-            slope *= z
-            slope += value
-            value *= z
-            value += a[k]
+        value, slope = np.empty_like(z), np.empty_like(z)
+        _value_and_slope(a, z, value, slope)
         step = value / slope
         improved = z - step
         size = np.abs(step)
@@ -373,6 +368,21 @@ def smallest_gap_of_representatives(reps: NDArray[np.complex128], pairs: int) ->
     return gap
 
 
+def _value_and_slope(a: NDArray[np.generic], z: NDArray[np.generic], value: NDArray[np.generic],
+                     slope: NDArray[np.generic]) -> None:
+    """p(z) and p'(z) into ``value`` and ``slope`` (Horner), for the monic polynomials ``a``
+    (9, polynomials, highest power first) at the columns of ``z`` (roots, polynomials)."""
+    np.add(z, a[1], out=value)
+    np.add(z, value, out=slope)  # the first Horner step of the slope, from slope = 1
+    value *= z
+    value += a[2]
+    for k in range(3, DEGREE + 1):
+        slope *= z
+        slope += value
+        value *= z
+        value += a[k]
+
+
 def _newton_iterate(a: NDArray[np.float64], z: NDArray[np.generic], max_iterations: int
                     ) -> tuple[NDArray[np.generic], NDArray[np.float64]]:
     """Newton's iteration on the columns of ``z`` (roots, polynomials) for the monic polynomials
@@ -389,15 +399,7 @@ def _newton_iterate(a: NDArray[np.float64], z: NDArray[np.generic], max_iteratio
     previous = None
     limits: list[tuple[NDArray[np.intp], NDArray[np.generic], NDArray[np.float64]]] = []
     for iteration in range(max_iterations):
-        np.add(z, coefficients[1], out=value)
-        np.add(z, value, out=slope)  # the first Horner step of the slope, from slope = 1
-        value *= z
-        value += coefficients[2]
-        for k in range(3, DEGREE + 1):
-            slope *= z
-            slope += value
-            value *= z
-            value += coefficients[k]
+        _value_and_slope(coefficients, z, value, slope)
         step = np.divide(value, slope, out=value)
         z -= step
         if iteration < _UNCHECKED:
