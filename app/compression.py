@@ -18,7 +18,7 @@ from websockets.server import ServerProtocol
 
 from app.settings import Compression
 
-# uvicorn's window sizes (what browsers are told), Huffman coding only, zlib's default memory.
+# zlib settings: Huffman coding only, zlib's default memory (the window sizes stay uvicorn's).
 HUFFMAN_SETTINGS = {"memLevel": 8, "strategy": zlib.Z_HUFFMAN_ONLY}
 
 
