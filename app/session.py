@@ -268,7 +268,7 @@ class Session:
             tracker.reset()
             return views.labelled(solution)
         try:
-            sample = tracker.update(solution.d1, solution.d2)
+            sample = tracker.update(solution.d1, solution.d2, solution)
         except (ValueError, ArithmeticError, np.linalg.LinAlgError):
             log.warning("tracker lost the solutions at %r; labelling afresh", (solution.d1, solution.d2))
             tracker.reset()

@@ -159,11 +159,13 @@ def tracked(sample: TrackedSample, solution: ForwardSolution) -> Labelled:
 
 
 def solution_views(solutions: Labelled) -> list[SolutionView]:
+    # Built from Python numbers of the right types (``tolist``), so without pydantic's validation:
+    # eight of these per frame cost more to validate than the rest of the frame's views.
     views = [
-        SolutionView(label=label, color=COLORS[label], alpha=_pair(a), beta=_pair(b), real=bool(real),
-                     multiplicity=int(m))
-        for label, a, b, real, m in zip(solutions.labels, solutions.alpha, solutions.beta,
-                                        solutions.real, solutions.multiplicity, strict=True)
+        SolutionView.model_construct(label=label, color=COLORS[label], alpha=(a.real, a.imag),
+                                     beta=(b.real, b.imag), real=real, multiplicity=m)
+        for label, a, b, real, m in zip(solutions.labels, solutions.alpha.tolist(), solutions.beta.tolist(),
+                                        solutions.real.tolist(), solutions.multiplicity.tolist(), strict=True)
     ]
     return sorted(views, key=lambda v: v.label)
 

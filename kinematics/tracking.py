@@ -52,7 +52,7 @@ from numpy.typing import NDArray
 
 from kinematics import forward, model
 from kinematics.geometry import Geometry, GeometryError
-from kinematics.solver import check_lengths, solve
+from kinematics.solver import ForwardSolution, check_lengths, solve
 
 CArray = NDArray[np.complex128]
 COLOURS = ("red", "green", "blue", "cyan", "magenta", "yellow", "black", "white")
@@ -268,6 +268,7 @@ class Tracker:
             self._f = np.ones((3, 5, 8), dtype=complex)
             self._g[0, 2] = self._f[0, 1::3] = 0.0  # derivatives of the constant 1
         self._d: NDArray[np.float64] | None = None
+        self._known: ForwardSolution | None = None  # the solution at the target of ``update``, if given
         self._x: CArray = np.zeros((2, 8), dtype=complex)
         self._sep = np.full(8, np.inf)
         self._jac: _Jacobian | None = None
@@ -281,8 +282,12 @@ class Tracker:
         """The current state, or None before the first update."""
         return None if self._d is None else self._sample(0, 0, False)
 
-    def update(self, d1: float, d2: float) -> TrackedSample:
+    def update(self, d1: float, d2: float, solution: ForwardSolution | None = None) -> TrackedSample:
+        """Continue the labels to (d1, d2). ``solution``: ``solve(self.geometry, d1, d2)``, if the
+        caller has it (the web lab's worker solved the point already): wherever the tracker needs the
+        solver at (d1, d2) itself, it takes that instead of solving again."""
         d = np.array(check_lengths(d1, d2))
+        self._known = solution
         if self._d is None:
             x = self._first_solve(d)
             if x is None:
@@ -397,7 +402,9 @@ class Tracker:
         return None if x is None else x[:, first_labels(x[0], x[1])]
 
     def _solve_at(self, d: NDArray[np.float64]) -> CArray | None:
-        at = solve(self.geometry, d[0], d[1])
+        at = self._known
+        if at is None or (at.d1, at.d2) != (d[0], d[1]):
+            at = solve(self.geometry, d[0], d[1])
         self._self_motion_at = d if at.status == "self-motion" else None
         return np.array([at.alpha, at.beta]) if len(at.alpha) == 8 else None
 

@@ -363,3 +363,25 @@ def test_first_colours_tell_the_papers_story():
     cusp = track(preset("paper-default"), [start, (0.315911, 0.287575)])[-1]
     near = np.flatnonzero(np.hypot(np.abs(cusp.alpha), np.abs(cusp.beta)) < 0.05)
     assert {COLOURS[k] for k in near} == {"red", "black", "white"}
+
+
+def test_a_known_solution_at_the_target_is_used_instead_of_solving_again(monkeypatch) -> None:
+    # The web lab's worker has solved the point already: a new tracker (a new geometry) starts
+    # from that solution, and a crossing of the fold ending at the point takes it too.
+    path = [START, 0.5 * (START + FIG3_END), FIG3_END]
+    known = [solve(GEOMETRY, *d) for d in path]
+    plain = Tracker(GEOMETRY)
+    expected = [_x(plain.update(*d)) for d in path]
+    tracker = Tracker(GEOMETRY)
+    calls: list[tuple[float, float]] = []
+    real_solve = tracking.solve
+
+    def counted(geometry, d1, d2):  # type: ignore[no-untyped-def]
+        calls.append((d1, d2))
+        return real_solve(geometry, d1, d2)
+
+    monkeypatch.setattr(tracking, "solve", counted)
+    got = [_x(tracker.update(*d, solution)) for d, solution in zip(path, known, strict=True)]
+    for a, b in zip(got, expected, strict=True):
+        np.testing.assert_allclose(a, b, atol=1e-12)
+    assert tuple(START) not in calls and tuple(FIG3_END) not in calls  # never at a known point
