@@ -307,11 +307,10 @@ def polynomial_view(graph: PolynomialGraph) -> PolynomialView:
 def trails_view(alpha: NDArray[np.complex128], beta: NDArray[np.complex128]) -> TrailsView:
     """``alpha``, ``beta``: (samples, 8) in label order, oldest first; NaN where a label was absent."""
     def per_label(values: NDArray[np.complex128]) -> list[list[list[float]]]:
-        out = []
-        for column in values.T:
-            column = np.round(column[np.isfinite(column)], DIGITS)
-            out.append(np.stack([column.real, column.imag], axis=-1).tolist())
-        return out
+        rounded = np.round(values, DIGITS).T  # (labels, samples): one numpy pass, then lists
+        kept = np.isfinite(rounded).tolist()
+        return [[[re, im] for re, im, keep in zip(res, ims, keeps, strict=True) if keep]
+                for res, ims, keeps in zip(rounded.real.tolist(), rounded.imag.tolist(), kept, strict=True)]
     return TrailsView.model_construct(alpha=per_label(alpha), beta=per_label(beta))
 
 
