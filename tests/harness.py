@@ -6,15 +6,20 @@ No pytest here: ``benchmarks/`` imports it too, so both measure and test the sam
 
 from __future__ import annotations
 
+import asyncio
 import os
 import re
 import socket
 import subprocess
+import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Coroutine, Sequence
 from pathlib import Path
+from typing import Any, TypeVar
 
 import httpx
+
+T = TypeVar("T")
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = [
@@ -27,6 +32,25 @@ CHROMIUM_ARGS = [
     # WebGL (viser's 3D view) in software: without a GPU, recent Chromium needs this opt-in.
     "--enable-unsafe-swiftshader",
 ]
+
+
+def run_async(coroutine: Coroutine[Any, Any, T]) -> T:
+    """``asyncio.run(coroutine)`` on a thread of its own: a test can run it whatever ran before it
+    in the session (Playwright's sync API leaves an event loop running on the main thread)."""
+    outcome: dict[str, Any] = {}
+
+    def target() -> None:
+        try:
+            outcome["result"] = asyncio.run(coroutine)
+        except BaseException as error:  # re-raised in the caller, with its traceback
+            outcome["error"] = error
+
+    thread = threading.Thread(target=target, name="test-asyncio")
+    thread.start()
+    thread.join()
+    if "error" in outcome:
+        raise outcome["error"]
+    return outcome["result"]
 
 
 def free_port() -> int:

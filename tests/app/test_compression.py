@@ -15,6 +15,7 @@ from app.compression import HUFFMAN_SETTINGS, HuffmanDeflateProtocol, uvicorn_op
 from app.main import create_app
 from app.settings import Settings
 from tests.app.test_ws import LiveServer
+from tests.harness import run_async
 
 
 def _frames(url: str, compression: str | None) -> tuple[str | None, list[dict]]:
@@ -25,7 +26,7 @@ def _frames(url: str, compression: str | None) -> tuple[str | None, list[dict]]:
             await ws.send(json.dumps({"type": "set_lengths", "d": [0.3, 0.23]}))
             received.append(json.loads(await ws.recv()))
             return ws.response.headers.get("sec-websocket-extensions"), received
-    return asyncio.run(talk())
+    return run_async(talk())
 
 
 @pytest.mark.parametrize("mode", ["huffman", "deflate", "off"])

@@ -34,6 +34,7 @@ from kinematics import Geometry, preset
 from kinematics.tracking import Tracker
 from tests.app.test_viser_bridge import CAMERA, SUBPROTOCOL, encode
 from tests.app.test_ws import LiveServer, Student, run
+from tests.harness import run_async
 
 with warnings.catch_warnings():  # starlette warns that its TestClient still runs on httpx
     warnings.simplefilter("ignore")
@@ -670,7 +671,7 @@ def test_churn_leaves_no_sessions_memory_or_threads_behind() -> None:
         return threads, rss, peak, threading.active_count()
 
     try:
-        threads, rss, peak, threads_after = asyncio.run(asyncio.wait_for(scenario(), 120))
+        threads, rss, peak, threads_after = run_async(asyncio.wait_for(scenario(), 120))
         gc.collect()
         grown = rss_bytes() - rss
         print(f"churn: peak {peak} sessions; threads {threads} -> {threads_after}; "

@@ -25,6 +25,7 @@ from app.main import create_app
 from app.session import SessionRegistry
 from app.settings import Settings
 from tests.app.test_ws import LiveServer, Student, open_socket, run
+from tests.harness import run_async
 
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")
@@ -101,7 +102,7 @@ def test_static_files_cannot_escape_their_folder(live: LiveServer, path: str) ->
         head, _, body = data.partition(b"\r\n\r\n")
         return head, body
 
-    head, body = asyncio.run(scenario())
+    head, body = run_async(scenario())
     assert head.split()[1] in (b"400", b"404"), head
     assert b"[project]" not in body and b"root:" not in body and b"create_app" not in body
 

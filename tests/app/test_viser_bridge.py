@@ -24,6 +24,7 @@ from app.scene import LEG_NODES, MechanismScene
 from app.viser_bridge import CLIENT_HTML, ViserBridge, client_page
 from kinematics.geometry import PRESETS
 from tests.app.test_ws import LiveServer
+from tests.harness import run_async
 
 ARTIFACTS = Path(__file__).resolve().parents[2] / "artifacts"
 SUBPROTOCOL = f"viser-v{viser.__version__}"
@@ -170,7 +171,7 @@ def test_websocket_relay_maps_sessions_to_their_own_scenes(live: LiveServer, bri
         scene_a.show(GEOMETRY, 0.3, 0.0, True)  # a late update is harmless
 
     try:
-        asyncio.run(scenario())
+        run_async(scenario())
     finally:
         bridge._callbacks.remove(record)
 
@@ -188,7 +189,7 @@ def test_viser_closing_closes_the_browser_side(live: LiveServer, bridge: ViserBr
             assert ws.close_code == 1000
         await wait_for(lambda: bridge.scene_for("xyz") is None)
 
-    asyncio.run(scenario())
+    run_async(scenario())
 
 
 @pytest.mark.parametrize(
@@ -204,43 +205,38 @@ def test_websocket_refuses_missing_bad_or_foreign_sessions(
                 pass
         assert refused.value.response.status_code in {403, 404}
 
-    asyncio.run(scenario())
-
-
-BROWSER_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                "--disable-component-update", "--no-first-run", "--disable-sync"]
+    run_async(scenario())
 
 
 @pytest.mark.browser
-def test_browser_loads_nothing_from_the_internet(live: LiveServer, bridge: ViserBridge) -> None:
-    from playwright.sync_api import sync_playwright
-
+def test_browser_loads_nothing_from_the_internet(live: LiveServer, bridge: ViserBridge,
+                                                browser: object) -> None:
+    # The session's one Chromium (tests/conftest.py): Playwright's sync API allows one driver.
     requested: list[str] = []
     problems: list[str] = []
-    with sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path="/usr/bin/chromium", args=BROWSER_ARGS)
-        try:
-            page = browser.new_page(viewport={"width": 900, "height": 640})
-            page.on("request", lambda request: requested.append(request.url))
-            page.on("websocket", lambda ws: requested.append(ws.url))
-            page.on("console", lambda m: problems.append(m.text) if m.type == "error" else None)
-            page.on("pageerror", lambda e: problems.append(str(e)))
-            page.goto(f"{live.http}/embed")
-            page.frame_locator("iframe").locator("canvas").first.wait_for(state="visible", timeout=60_000)
+    context = browser.new_context(viewport={"width": 900, "height": 640})  # type: ignore[attr-defined]
+    try:
+        page = context.new_page()
+        page.on("request", lambda request: requested.append(request.url))
+        page.on("websocket", lambda ws: requested.append(ws.url))
+        page.on("console", lambda m: problems.append(m.text) if m.type == "error" else None)
+        page.on("pageerror", lambda e: problems.append(str(e)))
+        page.goto(f"{live.http}/embed")
+        page.frame_locator("iframe").locator("canvas").first.wait_for(state="visible", timeout=60_000)
 
-            deadline = time.monotonic() + 30
-            while (scene := bridge.scene_for("abc")) is None:
-                assert time.monotonic() < deadline, "the browser's viser client never connected"
-                page.wait_for_timeout(50)
-            scene.show(GEOMETRY, 0.35, 0.6, True)
-            page.wait_for_timeout(2500)  # let the meshes arrive and the environment map fade in
-            ARTIFACTS.mkdir(exist_ok=True)
-            page.screenshot(path=str(ARTIFACTS / "viser_bridge.png"))
-            scene.show(GEOMETRY, 0.35, 0.6, False)
-            page.wait_for_timeout(800)
-            page.screenshot(path=str(ARTIFACTS / "viser_bridge_not_assemblable.png"))
-        finally:
-            browser.close()
+        deadline = time.monotonic() + 30
+        while (scene := bridge.scene_for("abc")) is None:
+            assert time.monotonic() < deadline, "the browser's viser client never connected"
+            page.wait_for_timeout(50)
+        scene.show(GEOMETRY, 0.35, 0.6, True)
+        page.wait_for_timeout(2500)  # let the meshes arrive and the environment map fade in
+        ARTIFACTS.mkdir(exist_ok=True)
+        page.screenshot(path=str(ARTIFACTS / "viser_bridge.png"))
+        scene.show(GEOMETRY, 0.35, 0.6, False)
+        page.wait_for_timeout(800)
+        page.screenshot(path=str(ARTIFACTS / "viser_bridge_not_assemblable.png"))
+    finally:
+        context.close()
 
     assert any(urlsplit(u).path == "/viser/s/abc" and u.startswith("ws://") for u in requested)
     outside = [u for u in requested

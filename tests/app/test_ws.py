@@ -28,6 +28,7 @@ from kinematics.curves import constraint_curves
 from kinematics.graph import polynomial_graph
 from kinematics.singular import singular_locus
 from kinematics.tracking import Tracker
+from tests.harness import run_async
 
 SLOW_R = 0.31  # a geometry whose singular locus takes SLOW_SECONDS (see ``slow_engine``)
 SLOW_SECONDS = 1.5
@@ -105,7 +106,7 @@ def run(coroutine: Any) -> Any:
                 await socket_.close()
             OPEN.clear()
 
-    return asyncio.run(scenario())
+    return run_async(scenario())
 
 
 async def open_socket(url: str, **options: Any) -> ClientConnection:
