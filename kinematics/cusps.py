@@ -124,6 +124,11 @@ ROW_HESSIAN = ("e_aa_0", "e_aa_1", "e_ab_0", "e_ab_1", "e_bb_0", "e_bb_1")
 LENGTHS2 = ("length2_0", "length2_1")
 
 
+# From this many forms on, ``DetField.evaluate`` contracts with the products u_i(alpha) u_j(beta)
+# (25 n of them) in one matrix product rather than with u(alpha), then u(beta) (measured).
+_MANY_FORMS = 6
+
+
 @lru_cache(maxsize=64)
 def _indices(names: tuple[str, ...]) -> NDArray[np.intp]:
     """Where the named forms are in ``DetField``'s table (a pure function of the names)."""
@@ -150,6 +155,7 @@ class DetField:
         table = _LEFT[None, :, None] @ base[:, None, None] @ _RIGHT[None, None, :]
         self._table = table.transpose(0, 1, 2, 4, 3).reshape(27, 5, 5)
         self._stacks: dict[tuple[str, ...], Array] = {}
+        self._flats: dict[tuple[str, ...], Array] = {}
 
     def _stack(self, names: tuple[str, ...]) -> Array:
         """The transposed matrices of the named forms, stacked: shape (5 len(names), 5)."""
@@ -158,10 +164,19 @@ class DetField:
             stack = self._stacks[names] = self._table[_indices(names)].reshape(-1, 5)
         return stack
 
+    def _flat(self, names: tuple[str, ...]) -> Array:
+        """The matrices X of the named forms, flattened: shape (len(names), 25), entry 5 i + j."""
+        flat = self._flats.get(names)
+        if flat is None:
+            flat = self._flats[names] = self._table[_indices(names)].transpose(0, 2, 1).reshape(-1, 25)
+        return flat
+
     def evaluate(self, alpha: Array, beta: Array, names: tuple[str, ...]) -> Array:
         """The named forms (see ``FORMS``) at flat arrays alpha, beta: shape (len(names), n)."""
         n = len(alpha)
         u = _basis(np.concatenate([alpha, beta]))  # one pass of cos and sin for both angles
+        if len(names) >= _MANY_FORMS:  # one product with all 25 u_i(alpha) u_j(beta) is cheaper
+            return self._flat(names) @ (u[:, None, :n] * u[None, :, n:]).reshape(25, n)
         left = (self._stack(names) @ u[:, :n]).reshape(len(names), 5, n)
         return np.einsum("kjn,jn->kn", left, u[:, n:])
 
@@ -221,32 +236,29 @@ class DetField:
 
     def cusp_system(self, points: Array, row: NDArray[np.intp]) -> tuple[Array, Array]:
         """F = (det J, r_k . t) with t = (-D_b, D_a), and its 2x2 Jacobian, per point."""
-        value, jac = _cusp_system(self.evaluate(points[:, 0], points[:, 1], _CUSP_FORMS), _leg_rows(row))
+        leg = np.broadcast_to(np.asarray(row, dtype=np.intp), (len(points),))
+        value, jac = _cusp_system(self.evaluate(points[:, 0], points[:, 1], _CUSP_FORMS), leg)
         return np.stack(value, axis=-1), np.moveaxis(np.array(jac), (0, 1), (1, 2))
 
 
 # Everything the cusp system needs, in one evaluation: det J to second order and, per leg, the row
-# of J with its first partials.
+# of J with its first partials (e_a, e_b, e_aa, e_ab, e_bb: rows 6 to 15, leg 0 then leg 1 each).
 _CUSP_FORMS = GRADIENT + HESSIAN + ROWS + ROW_HESSIAN
 
 
 Pair = tuple[Array, Array]
 
 
-def _cusp_system(values: Array, pick: NDArray[np.intp]) -> tuple[Pair, tuple[Pair, Pair]]:
+def _cusp_system(values: Array, leg: NDArray[np.intp]) -> tuple[Pair, tuple[Pair, Pair]]:
     """(det J, r_k . t) and its Jacobian ((j00, j01), (j10, j11)) from ``_CUSP_FORMS`` values;
-    ``pick``: the rows of the chosen leg's forms (``_leg_rows``)."""
+    ``leg``: k per point."""
     d, da, db, daa, dab, dbb = values[:6]
-    ea, eb, eaa, eab, ebb = np.take_along_axis(values, pick, axis=0)
-    c = -ea * db + eb * da
-    j10 = -eaa * db - ea * dab + eab * da + eb * daa
-    j11 = -eab * db - ea * dbb + ebb * da + eb * dab
+    # The chosen leg's forms, gathered in one indexing (rather than one per form).
+    ea, eb, eaa, eab, ebb = values[6:16].reshape(5, 2, -1)[:, leg, np.arange(len(leg))]
+    c = eb * da - ea * db
+    j10 = eab * da + eb * daa - eaa * db - ea * dab
+    j11 = ebb * da + eb * dab - eab * db - ea * dbb
     return (d, c), ((da, db), (j10, j11))
-
-
-def _leg_rows(row: NDArray[np.intp]) -> NDArray[np.intp]:
-    """Per point, the rows of ``_CUSP_FORMS`` holding e_a, e_b, e_aa, e_ab, e_bb of leg ``row``."""
-    return np.arange(6, 16, 2)[:, None] + row
 
 
 class ScalarDet:
@@ -275,18 +287,19 @@ def refine_cusps(det: DetField, seeds: Array, iterations: int = 30) -> tuple[Arr
     """
     point = np.array(seeds, dtype=float).reshape(-1, 2).T.copy()  # (2, n): alpha, beta
     step = np.full(point.shape[1], np.inf)
-    pick = None
+    leg = None
     for _ in range(iterations):
         values = det.evaluate(point[0], point[1], _CUSP_FORMS)
-        if pick is None:  # at the seeds: the rows of J are values[6:8] (e_a) and values[8:10] (e_b)
-            pick = _leg_rows(np.argmax(np.hypot(values[6:8], values[8:10]), axis=0))
-        (f0, f1), ((j00, j01), (j10, j11)) = _cusp_system(values, pick)
+        if leg is None:  # at the seeds: the rows of J are values[6:8] (e_a) and values[8:10] (e_b)
+            norms2 = values[6:8] ** 2 + values[8:10] ** 2
+            leg = (norms2[1] > norms2[0]).view(np.int8).astype(np.intp)  # the first on a tie
+        (f0, f1), ((j00, j01), (j10, j11)) = _cusp_system(values, leg)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             # Cramer's rule on the 2 x 2 systems
             delta = np.array([j11 * f0 - j01 * f1, j00 * f1 - j10 * f0]) / (j00 * j11 - j01 * j10)
-        delta = np.clip(np.where(np.isfinite(delta), delta, 0.0), -0.1, 0.1)
+        delta = np.where(np.isfinite(delta), delta, 0.0).clip(-0.1, 0.1)
         point -= delta
-        step = np.hypot(delta[0], delta[1])
+        step = np.sqrt(delta[0] ** 2 + delta[1] ** 2)
         if (step < CUSP_TOLERANCE).all():
             break
     return point.T.copy(), step < 1e3 * CUSP_TOLERANCE

@@ -181,12 +181,17 @@ def _edge_roots(lines: Array, low: Array, h: float, v0: Array, v1: Array) -> Arr
     """The zero of det J on grid edges: Newton from the linear interpolant, safeguarded by
     bisection so it never leaves the bracket. Edge k runs from ``low[k]`` (the free angle) over a
     length h, det J has the values v0, v1 of opposite signs at its ends and the coefficients
-    ``lines[:, :, k]`` (``DetField.line`` of det J and its derivative) along it."""
+    ``lines[:, :, k]`` (``DetField.line`` of det J and its derivative) along it.
+
+    Newton converges quadratically: a step s after a Newton step s' predicts the next as
+    s^2 |s / s'^2|, so iterating stops as soon as every edge's next step would be rounding too
+    (the evaluation that would only confirm it is saved)."""
     lo = low
     hi = lo + h
     positive_low = v0 > 0
     x = lo + h * v0 / (v0 - v1)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    previous = np.zeros_like(x)  # the last Newton step (0: none yet, or bisection)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         for _ in range(50):
             d, slope = DetField.on_line(lines, x)
             above = (d > 0) == positive_low  # det J has the sign of the low end: the root is above x
@@ -195,10 +200,13 @@ def _edge_roots(lines: Array, low: Array, h: float, v0: Array, v1: Array) -> Arr
             newton = x - d / slope
             inside = np.isfinite(newton) & (newton >= lo) & (newton <= hi)
             moved = np.where(inside, newton, (lo + hi) / 2)
-            done = np.abs(moved - x) <= 4 * _EPS * (1 + np.abs(x))
+            step = np.abs(moved - x)
+            rounding = 4 * _EPS * (1 + np.abs(x))
+            done = (step <= rounding) | (step**3 <= rounding * previous**2)
             x = moved
             if done.all():
                 break
+            previous = np.where(inside, step, 0.0)
     return x
 
 
@@ -214,13 +222,14 @@ def _critical_newton(det: DetField, point: Array, h: float, iterations: int) -> 
     converged to rounding."""
     point = point.T.copy()  # (2, n): alpha, beta
     for _ in range(iterations):
-        _, da, db, daa, dab, dbb = det.evaluate(point[0], point[1], _SECOND_ORDER)
+        values = det.evaluate(point[0], point[1], _SECOND_ORDER)
+        _, da, db, daa, dab, dbb = values
         with np.errstate(divide="ignore", invalid="ignore"):
             step = np.array([dbb * da - dab * db, daa * db - dab * da]) / (daa * dbb - dab * dab)
-        step = np.where(np.isfinite(step), np.clip(step, -h, h), 0.0)
-        point -= step
+        step = np.where(np.isfinite(step), step.clip(-h, h), 0.0)
         if np.abs(step).max(initial=0.0) <= _ROUNDING_STEP:
-            break
+            return point.T, values  # the step is rounding noise: these values are the result's
+        point -= step
     return point.T, det.evaluate(point[0], point[1], _SECOND_ORDER)
 
 
@@ -241,16 +250,23 @@ def _grid_graph(det: DetField, n: int) -> tuple[Array, NDArray[np.intp], float]:
     h = TWO_PI / n
     alpha = -np.pi + (np.arange(n) + _OFFSETS[0]) * h
     beta = -np.pi + (np.arange(n) + _OFFSETS[1]) * h
-    values = trig_bases(alpha)[0] @ det.matrix @ trig_bases(beta)[0].T
+    # Nodes 0..n, node n a copy of node 0 (periodically): neighbours are then shifted views.
+    u_alpha, u_beta = trig_bases(alpha)[0], trig_bases(beta)[0]
+    extended = np.empty((n + 1, n + 1))
+    values = extended[:-1, :-1]
+    values[...] = u_alpha @ det.matrix @ u_beta.T
+    extended[-1, :-1], extended[:, -1] = values[0], extended[:, 0]
     scale = float(np.abs(values).max())
-    positive = values > 0
+    positive = extended > 0
     after = (np.arange(n) + 1) % n  # the next node, periodically
-    across_alpha = positive != positive[after]  # edge (i, j)-(i+1, j)
-    across_beta = positive != positive[:, after]  # edge (i, j)-(i, j+1)
+    # Sign changes on the edges (i, j)-(i+1, j) and (i, j)-(i, j+1), for j resp. i in 0..n.
+    alpha_edges = positive[1:] != positive[:-1]
+    beta_edges = positive[:, 1:] != positive[:, :-1]
+    across_alpha, across_beta = alpha_edges[:, :-1], beta_edges[:-1]
     ids_alpha = np.full((n, n), -1, dtype=np.intp)
     ids_beta = np.full((n, n), -1, dtype=np.intp)
-    ia, ja = np.nonzero(across_alpha)
-    ib, jb = np.nonzero(across_beta)
+    ia, ja = across_alpha.nonzero()
+    ib, jb = across_beta.nonzero()
     ids_alpha[ia, ja] = np.arange(len(ia))
     ids_beta[ib, jb] = len(ia) + np.arange(len(ib))
     # Every crossing polished at once: alpha free on the first edges, beta on the others.
@@ -258,13 +274,13 @@ def _grid_graph(det: DetField, n: int) -> tuple[Array, NDArray[np.intp], float]:
                             det.line(alpha[ib], 1, ("det", "det_b"))], axis=2)
     roots = _edge_roots(lines, np.concatenate([alpha[ia], beta[jb]]), h,
                         np.concatenate([values[ia, ja], values[ib, jb]]),
-                        np.concatenate([values[after[ia], ja], values[ib, after[jb]]]))
+                        np.concatenate([extended[ia + 1, ja], extended[ib, jb + 1]]))
     vertices = np.empty((len(roots), 2))
     vertices[:, 0] = np.concatenate([roots[:len(ia)], alpha[ib]])
     vertices[:, 1] = np.concatenate([beta[ja], roots[len(ia):]])
     # Cell (i, j): edges bottom (i, j)-(i+1, j), right (i+1, j)-(i+1, j+1), top, left.
-    count = (across_alpha.view(np.int8) + across_beta[after].view(np.int8)
-             + across_alpha[:, after].view(np.int8) + across_beta.view(np.int8))
+    count = (across_alpha.view(np.int8) + beta_edges[1:].view(np.int8)
+             + alpha_edges[:, 1:].view(np.int8) + across_beta.view(np.int8))
 
     def cell_edges(i: NDArray[np.intp], j: NDArray[np.intp]) -> list[NDArray[np.intp]]:
         """The crossing ids of the four edges (bottom, right, top, left) of cells (i, j), -1 where
@@ -311,17 +327,19 @@ def _critical_points(det: DetField, n: int) -> tuple[Array, Array, Array, Array]
     h = TWO_PI / n
     nodes = -np.pi + (np.arange(n) + 0.5) * h
     u, u1 = trig_bases(nodes, 2)
-    after = (np.arange(n) + 1) % n  # the next node, periodically
+    # The first node repeated after the last (periodically): the corners of all cells are then
+    # shifted views of one grid.
+    u, u1 = np.vstack([u, u[:1]]), np.vstack([u1, u1[:1]])
     cells = np.ones((n, n), dtype=bool)
     for grid in (u1 @ det.matrix @ u.T, u @ det.matrix @ u1.T):
         for sign in (grid > 0, grid < 0):  # some corner of the cell has this sign
-            sign = sign | sign[after]
-            cells &= sign | sign[:, after]
-    i, j = np.nonzero(cells)
+            sign = sign[1:] | sign[:-1]
+            cells &= sign[:, 1:] | sign[:, :-1]
+    i, j = cells.nonzero()
     point = np.stack([nodes[i], nodes[j]], axis=-1) + h / 2
     point, (d, da, db, daa, dab, dbb) = _critical_newton(det, point, h, 12)
     size = np.abs(daa) + np.abs(dab) + np.abs(dbb)
-    found = np.flatnonzero(np.hypot(da, db) <= 1e-10 * size * h)
+    found = (np.sqrt(da * da + db * db) <= 1e-10 * size * h).nonzero()[0]
     found = found[_distinct(point[found], 1e-7)]
     hessian = np.empty((len(found), 2, 2))
     hessian[:, 0, 0], hessian[:, 0, 1], hessian[:, 1, 0], hessian[:, 1, 1] = (
@@ -342,12 +360,12 @@ class _Graph:
         """Remove the vertices within ``radius`` of ``centre`` and the edges passing that close;
         return the vertices left with one edge (the cut ends) and the edge mask kept (not applied)."""
         relative = _nearest(self.vertices - centre)
-        inside = np.hypot(*relative.T) < radius
+        inside = _norm(relative) < radius
         p = relative[self.pairs[:, 0]]
         q = p + _nearest(self.vertices[self.pairs[:, 1]] - self.vertices[self.pairs[:, 0]])
         chord = q - p
         t = np.clip(-_dot(p, chord) / np.maximum(_dot(chord, chord), 1e-300), 0.0, 1.0)
-        near = np.hypot(*(p + t[:, None] * chord).T) < radius
+        near = _norm(p + t[:, None] * chord) < radius
         keep = ~(near | inside[self.pairs[:, 0]] | inside[self.pairs[:, 1]])
         degree = np.bincount(self.pairs[keep].ravel(), minlength=len(self.vertices))
         return np.flatnonzero((degree == 1) & self.alive), keep
@@ -510,9 +528,9 @@ def _lift(vertices: Array, cycles: list[NDArray[np.intp]]) -> tuple[list[Array],
 
 
 def _take(array: NDArray, index: NDArray[np.intp]) -> NDArray:
-    """``array[index]`` along the first axis (``np.take`` copies whole rows: much faster than
-    fancy indexing for arrays of short rows)."""
-    return np.take(array, index, axis=0)
+    """``array[index]`` along the first axis (``take`` copies whole rows: much faster than fancy
+    indexing for arrays of short rows; the method skips the dispatch of ``np.take``)."""
+    return array.take(index, axis=0)
 
 
 @dataclass
@@ -526,7 +544,7 @@ class _Loops:
 
     def bounds(self) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
         counts = np.bincount(self.loop, minlength=len(self.offset))
-        ends = np.cumsum(counts) - 1
+        ends = counts.cumsum() - 1
         return ends - counts + 1, ends
 
     def successors(self) -> tuple[NDArray[np.intp], Array]:
@@ -539,19 +557,6 @@ class _Loops:
         shift[ends] = self.offset
         return following, shift
 
-    def following(self) -> Array:
-        """The point after each point (lifted), shape of ``points``."""
-        following, shift = self.successors()
-        return _take(self.points, following) + shift
-
-    def preceding(self) -> Array:
-        starts, ends = self.bounds()
-        previous = np.arange(-1, len(self.points) - 1)
-        previous[starts] = ends
-        shift = np.zeros_like(self.points)
-        shift[starts] = -self.offset
-        return _take(self.points, previous) + shift
-
     def insert(self, after: NDArray[np.intp], points: Array,
                order: Array | None = None) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
         """Insert ``points`` after the given indices, increasing unless ``order`` (in (0, 1)) is
@@ -559,14 +564,19 @@ class _Loops:
         point in the old points followed by the inserted ones (to reorder data kept alongside,
         see ``_inserted``), and the new positions of the inserted points."""
         count = len(self.points)
-        rank = np.arange(len(after)) if order is None else np.lexsort((order, after))
         # Sorted by segment, inserted point k moves behind the k inserted before it; an old point
         # behind all those inserted in segments before its own.
-        new = np.empty(len(after), dtype=np.intp)
-        new[rank] = after[rank] + np.arange(1, len(after) + 1)
+        if order is None:
+            new = after + np.arange(1, len(after) + 1)
+            ordered = after
+        else:
+            rank = np.lexsort((order, after))
+            ordered = after[rank]
+            new = np.empty(len(after), dtype=np.intp)
+            new[rank] = ordered + np.arange(1, len(after) + 1)
         source = np.empty(count + len(after), dtype=np.intp)
-        source[np.arange(count) + np.cumsum(np.bincount(after + 1, minlength=count + 1))[:count]] = (
-            np.arange(count))
+        old = np.arange(count)
+        source[old + ordered.searchsorted(old)] = old
         source[new] = np.arange(count, count + len(after))
         self.points = _inserted(self.points, points, source)
         self.loop = _inserted(self.loop, self.loop[after], source)
@@ -588,10 +598,15 @@ _SAMPLED = GRADIENT + ROWS + LENGTHS2
 def _sample(det: DetField, alpha: Array, beta: Array) -> Array:
     """Everything refinement and the cusp search need at the points, from one evaluation of the
     forms: shape (n, 12), one row per point, columns as named above."""
-    values = det.evaluate(alpha, beta, _SAMPLED)
-    samples = np.empty((12, len(alpha)))
-    samples[:7] = values[:7]
-    samples[_IMAGE] = np.sqrt(np.maximum(values[7:9], 0.0))
+    return _samples(det.evaluate(alpha, beta, _SAMPLED))
+
+
+def _samples(values: Array) -> Array:
+    """``_sample`` from the values of the forms ``_SAMPLED``, shape (9, n)."""
+    samples = np.empty((12, values.shape[1]))
+    samples[:9] = values
+    image = samples[_IMAGE]
+    np.sqrt(np.maximum(image, 0.0, out=image), out=image)
     samples[_SINE], samples[_MOVED] = _kernel_sine(values[1], values[2], values[_ROW_A], values[_ROW_B])
     return samples.T.copy()
 
@@ -601,30 +616,51 @@ def _dot(a: Array, b: Array) -> Array:
     return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1]
 
 
+def _norm(a: Array) -> Array:
+    """Row-wise lengths of an (n, 2) array (``np.hypot`` is several times slower; no overflow here)."""
+    return np.sqrt(a[:, 0] * a[:, 0] + a[:, 1] * a[:, 1])
+
+
+# perp(x) = x[::-1] * _PERP: a quarter turn counterclockwise.
+_PERP = np.array([-1.0, 1.0])
+
+
 def _project(det: DetField, start: Array, direction: Array, scale: float, reach: Array,
-             guess: Array) -> tuple[Array, NDArray[np.bool_], Array]:
+             guess: Array) -> tuple[Array, Array, NDArray[np.bool_], Array]:
     """Newton along a fixed unit direction onto det J = 0, from ``start`` + ``guess`` times the
     direction; ``ok`` where it converged (last step below 1e-10 of the reach: quadratic convergence
-    leaves an error far below that) within reach of ``start``. Returns the points, ``ok`` and the
-    samples there (``_sample``)."""
-    a0, b0, da0, db0 = start[:, 0], start[:, 1], direction[:, 0], direction[:, 1]
+    leaves an error far below that) within reach of ``start``. Returns the points, their offsets
+    along the direction, ``ok`` and the samples there (``_sample``).
+
+    From the cubic guess one step converges (the next is rounding noise), so the iterations after
+    the first evaluate all of ``_SAMPLED``, not just det J and its gradient: the last one, which
+    only confirms convergence, gives the samples. Its step (below 1e-10 of the reach, in practice
+    ~1e-14) is still taken; det J and the squared lengths, whose gradients are sampled, follow it
+    to first order (exact to rounding), the other columns are that close to their values."""
     tolerance = 1e-10 * reach
     t = guess
-    step = np.full(len(start), np.inf)
+    names = GRADIENT
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         for _ in range(8):
-            d, da, db = det.evaluate(a0 + t * da0, b0 + t * db0, GRADIENT)
-            slope = da * da0 + db * db0
-            step = d / slope
-            step[slope == 0] = 0.0
-            moved = t - step
-            t = np.where(np.isfinite(moved), moved, t)  # no step where it is not finite (nor converged)
-            if (np.abs(step) <= tolerance).all():
+            point = start + t[:, None] * direction
+            values = det.evaluate(point[:, 0], point[:, 1], names)
+            slope = values[1] * direction[:, 0] + values[2] * direction[:, 1]
+            step = values[0] / slope
+            step[~np.isfinite(step)] = 0.0  # no step where it is not finite (slope 0: ``ok`` decides)
+            t = t - step
+            converged = np.abs(step) <= tolerance
+            if converged.all():
                 break
-    alpha, beta = a0 + t * da0, b0 + t * db0
-    samples = _sample(det, alpha, beta)
-    ok = (np.abs(step) <= tolerance) & (np.abs(samples[:, _DET]) <= 1e-11 * scale) & (np.abs(t) <= reach)
-    return np.stack([alpha, beta], axis=-1), ok, samples
+            names = _SAMPLED
+    point = start + t[:, None] * direction
+    if names is GRADIENT:  # converged from the guess (or the last evaluation did not sample)
+        samples = _sample(det, point[:, 0], point[:, 1])
+    else:
+        values[0] -= step * slope
+        values[7:9] -= step * (values[_ROW_A] * direction[:, 0] + values[_ROW_B] * direction[:, 1])
+        samples = _samples(values)
+    ok = converged & (np.abs(samples[:, _DET]) <= 1e-11 * scale) & (np.abs(t) <= reach)
+    return point, t, ok, samples
 
 
 def _bridge(field: ScalarDet, start: Array, direction: Array, targets: Array, arrivals: Array, h: float,
@@ -684,9 +720,9 @@ def _bridge_graph(det: DetField, graph: _Graph, h: float, scale: float) -> None:
     meets another cut end head-on; the graph is left unchanged if that does not pair all ends."""
     vertices, pairs = graph.vertices, graph.pairs
     _, da, db = det.evaluate(vertices[:, 0], vertices[:, 1], GRADIENT)
-    tangent = np.stack([-db, da], axis=-1) / np.maximum(np.hypot(da, db), 1e-300)[:, None]
+    tangent = np.stack([-db, da], axis=-1) / np.maximum(np.sqrt(da * da + db * db), 1e-300)[:, None]
     chord = _nearest(_take(vertices, pairs[:, 1]) - _take(vertices, pairs[:, 0]))
-    chord /= np.maximum(np.hypot(chord[:, 0], chord[:, 1]), 1e-300)[:, None]
+    chord /= np.maximum(_norm(chord), 1e-300)[:, None]
     # perp(grad det J) is one continuous orientation along a curve: an edge that follows the curve
     # has it pointing along the chord (or against it) at both ends alike.
     first = _dot(chord, _take(tangent, pairs[:, 0]))
@@ -730,12 +766,12 @@ def _kernel_sine(da: Array, db: Array, ea: Array, eb: Array) -> tuple[Array, Arr
     """|sin| of the angle between the curve's tangent and the kernel of J (0 exactly at cusps): the
     unit tangent dotted with the unit direction of the larger row of J; and J t (t = perp(grad
     det J), one orientation along a curve, shape (2, n)), which reverses at a cusp. ``ea``, ``eb``:
-    the rows of J, shape (2, n)."""
-    norms = np.hypot(ea, eb)
-    first = norms[0] >= norms[1]  # the larger row (the first on a tie)
-    moved = -ea * db + eb * da
-    scale = np.maximum(np.where(first, norms[0], norms[1]) * np.hypot(da, db), 1e-300)
-    return np.abs(np.where(first, moved[0], moved[1])) / scale, moved
+    the rows of J, shape (2, n). (Squared norms: ``np.hypot`` costs several multiplications.)"""
+    norms2 = ea * ea + eb * eb
+    first = norms2[0] >= norms2[1]  # the larger row (the first on a tie)
+    moved = eb * da - ea * db
+    scale = np.sqrt(np.where(first, norms2[0], norms2[1]) * (da * da + db * db))
+    return np.abs(np.where(first, moved[0], moved[1])) / np.maximum(scale, 1e-300), moved
 
 
 def _parabola_minimum(first: Array, middle: Array, last: Array) -> Array:
@@ -748,35 +784,38 @@ def _parabola_minimum(first: Array, middle: Array, last: Array) -> Array:
     return np.minimum(np.minimum(first, last), np.minimum(middle, inside))
 
 
-def _hidden_pairs(at_p: Array, at_q: Array, at_m: Array, length: Array) -> NDArray[np.bool_]:
-    """Segments that may hide a pair of cusps, from the samples at their ends and midpoints.
+def _hidden_pairs(at_p: Array, at_q: Array, at_m: Array, length: Array) -> NDArray[np.intp]:
+    """Segments that may hide a pair of cusps, from the samples at their ends and midpoints (their
+    indices, increasing).
 
     A pair of cusps may hide in a segment across which J t does not reverse (an even number of
     cusps inside) when the kernel sine is small at both ends: the signed kernel sine (sign of J t
     against its value at p) through p, the midpoint and q is a parabola whose dip below zero
     predicts the pair; split until the pair is separated.
     """
-    sp, sq = at_p[:, _SINE], at_q[:, _SINE]
-    moved_p = at_p[:, _MOVED]
-    hidden = ((_dot(moved_p, at_q[:, _MOVED]) > 0) & (np.maximum(sp, sq) < PAIR_SINE)
-              & (length > CUSP_GAP))
-    candidates = np.flatnonzero(hidden)  # rare: the parabola only where it can matter
-    if len(candidates):
-        signed_m = at_m[candidates, _SINE] * np.sign(_dot(at_m[candidates, _MOVED], moved_p[candidates]))
-        hidden[candidates] = _parabola_minimum(sp[candidates], signed_m, sq[candidates]) < 0
-    return hidden
+    # The rare small sines first: the other tests only where they can matter.
+    candidates = (np.maximum(at_p[:, _SINE], at_q[:, _SINE]) < PAIR_SINE).nonzero()[0]
+    if not len(candidates):
+        return candidates
+    p, q, m = _take(at_p, candidates), _take(at_q, candidates), _take(at_m, candidates)
+    moved_p = p[:, _MOVED]
+    signed_m = m[:, _SINE] * np.sign(_dot(m[:, _MOVED], moved_p))
+    hidden = ((_dot(moved_p, q[:, _MOVED]) > 0) & (_take(length, candidates) > CUSP_GAP)
+              & (_parabola_minimum(p[:, _SINE], signed_m, q[:, _SINE]) < 0))
+    return candidates[hidden]
 
 
-def _cubic_offset(chord: Array, length: Array, grad_p: Array, grad_q: Array) -> Array:
+def _cubic_offset(normal: Array, length: Array, grad_p: Array, grad_q: Array) -> Array:
     """Where the curve crosses the perpendicular bisector of its chord p -> q, as an offset along
-    the chord's normal: the cubic through p and q with the curve's tangents there gives
+    the chord's unit normal: the cubic through p and q with the curve's tangents there gives
     length (m_p - m_q) / 8, m the slope of a tangent against the chord (error ~ length^4, so that
     projection from there takes one Newton step fewer than from the chord's midpoint). 0 where
     the tangents are too steep for that (beyond a quarter of the length)."""
-    # The tangent is perp(grad det J), so its slope against the chord c is (grad . c) / (grad x c).
+    # The tangent is perp(grad det J), so its slope against the chord, along (n_b, -n_a), is
+    # -(grad . chord) / (grad . normal).
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        m_p = _dot(grad_p, chord) / (grad_p[:, 0] * chord[:, 1] - grad_p[:, 1] * chord[:, 0])
-        m_q = _dot(grad_q, chord) / (grad_q[:, 0] * chord[:, 1] - grad_q[:, 1] * chord[:, 0])
+        m_p = (grad_p[:, 1] * normal[:, 0] - grad_p[:, 0] * normal[:, 1]) / _dot(grad_p, normal)
+        m_q = (grad_q[:, 1] * normal[:, 0] - grad_q[:, 0] * normal[:, 1]) / _dot(grad_q, normal)
         offset = length * (m_p - m_q) / 8
     return np.where(np.abs(offset) <= 0.25 * length, offset, 0.0)  # (NaN fails the test too)
 
@@ -788,38 +827,35 @@ def _refine(det: DetField, loops: _Loops, samples: Array, scale: float) -> Array
     images = samples[:, _IMAGE]
     starts, _ = loops.bounds()
     extent = (np.maximum.reduceat(images, starts) - np.minimum.reduceat(images, starts)).max(axis=1)
+    longest = MAX_CHORD * extent
     floor = MIN_CHORD * float(np.ptp(images, axis=0).max())
     active = np.ones(len(loops.points), dtype=bool)
     for _ in range(MAX_ROUNDS):
-        index = np.flatnonzero(active)
+        index = active.nonzero()[0]
         if not len(index):
             break
         successor, shift = loops.successors()
         following = successor[index]
         p = _take(loops.points, index)
-        q = _take(loops.points, following) + _take(shift, index)
-        chord = q - p
-        length = np.hypot(chord[:, 0], chord[:, 1])
-        normal = np.stack([-chord[:, 1], chord[:, 0]], axis=-1) / np.maximum(length, 1e-300)[:, None]
-        centre = (p + q) / 2
+        chord = _take(loops.points, following) + _take(shift, index) - p
+        length = _norm(chord)
+        normal = chord[:, ::-1] * _PERP / np.maximum(length, 1e-300)[:, None]
         at_p, at_q = _take(samples, index), _take(samples, following)
-        guess = _cubic_offset(chord, length, at_p[:, _GRAD], at_q[:, _GRAD])
-        middle, ok, sampled = _project(det, centre, normal, scale, length, guess)
-        image_p, image_m = at_p[:, _IMAGE], sampled[:, _IMAGE]
+        guess = _cubic_offset(normal, length, at_p[:, _GRAD], at_q[:, _GRAD])
+        middle, offset, ok, sampled = _project(det, p + chord / 2, normal, scale, length, guess)
+        image_p = at_p[:, _IMAGE]
         image_step = at_q[:, _IMAGE] - image_p
-        image_chord = np.hypot(image_step[:, 0], image_step[:, 1])
+        image_m = sampled[:, _IMAGE] - image_p
+        image_chord = _norm(image_step)
         # Distance of the image midpoint from the image chord (the segment, not its line): the
         # sagitta, about curvature * chord^2 / 8, and large when the image turns back inside.
-        along = _dot(image_m - image_p, image_step) / np.maximum(image_chord**2, 1e-300)
-        foot = image_p + np.clip(along, 0.0, 1.0)[:, None] * image_step
-        deviation = np.hypot(*(image_m - foot).T)
-        offset = np.hypot(*(middle - centre).T)
-        hidden = _hidden_pairs(at_p, at_q, sampled, length)
-        split = ok & (((deviation > DEVIATION * image_chord) & (deviation > floor))
-                      | (image_chord > MAX_CHORD * extent[loops.loop[index]])
-                      | (offset > CONFIGURATION_SAGITTA) | hidden)
-        split &= length > 1e-12
-        chosen = np.flatnonzero(split)
+        along = (_dot(image_m, image_step) / np.maximum(image_chord * image_chord, 1e-300)).clip(0.0, 1.0)
+        deviation = _norm(image_m - along[:, None] * image_step)
+        split = (((deviation > DEVIATION * image_chord) & (deviation > floor))
+                 | (image_chord > longest[loops.loop[index]]) | (np.abs(offset) > CONFIGURATION_SAGITTA))
+        split[_hidden_pairs(at_p, at_q, sampled, length)] = True
+        split &= ok & (length > 1e-12)
+        chosen = split.nonzero()[0]
         after = index[chosen]
         source, new = loops.insert(after, _take(middle, chosen))  # ``after`` is increasing
         samples = _inserted(samples, _take(sampled, chosen), source)
@@ -831,28 +867,34 @@ def _refine(det: DetField, loops: _Loops, samples: Array, scale: float) -> Array
 
 def _cusps(det: DetField, loops: _Loops, samples: Array) -> tuple[Array, NDArray[np.intp], NDArray[np.intp]]:
     """Cusp configurations (lifted), the loop of each and the segment (point index) it lies in."""
-    # The unit tangents, oriented along the loops, and the image velocity J_d t there.
+    # The tangents, oriented along the loops, and the image velocity J_d t there; t is not
+    # normalized (|t| = |grad det J|): the reversal test does not see positive factors, and the
+    # speeds that place the seeds are divided by |t| below.
     grad = samples[:, _GRAD]
-    tangent = np.stack([-grad[:, 1], grad[:, 0]], axis=-1) / np.maximum(
-        np.hypot(grad[:, 0], grad[:, 1]), 1e-300)[:, None]
-    sign = np.sign(_dot(tangent, loops.following() - loops.preceding()))
+    tangent = grad[:, ::-1] * _PERP
+    successor, shift = loops.successors()
+    # The point before k is the one whose successor is k (shifted back by the same offset).
+    predecessor = np.empty_like(successor)
+    predecessor[successor] = np.arange(len(successor))
+    following = _take(loops.points, successor) + shift
+    preceding = _take(loops.points, predecessor) - _take(shift, predecessor)
+    sign = np.sign(_dot(tangent, following - preceding))
     tangent *= np.where(sign == 0, 1.0, sign)[:, None]
     with np.errstate(divide="ignore", invalid="ignore"):
         velocity = np.nan_to_num((samples[:, _ROW_A] * tangent[:, :1] + samples[:, _ROW_B] * tangent[:, 1:])
                                  / (2.0 * samples[:, _IMAGE]))
-    successor, shift = loops.successors()
     following = _take(velocity, successor)
-    index = np.flatnonzero(_dot(velocity, following) <= 0)
+    index = (_dot(velocity, following) <= 0).nonzero()[0]
     if not len(index):
         return np.zeros((0, 2)), np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
     p = _take(loops.points, index)
     q = _take(loops.points, successor[index]) + _take(shift, index)
-    speed_p = np.hypot(*velocity[index].T)
-    speed_q = np.hypot(*following[index].T)
+    speed_p = _norm(velocity[index]) / np.maximum(_norm(grad[index]), 1e-300)
+    speed_q = _norm(following[index]) / np.maximum(_norm(grad[successor[index]]), 1e-300)
     weight = speed_p / np.maximum(speed_p + speed_q, 1e-300)
     seeds = p + weight[:, None] * (q - p)
     points, converged = refine_cusps(det, seeds)
-    near = np.hypot(*(points - seeds).T) <= 2.0 * np.hypot(*(q - p).T) + 1e-6
+    near = _norm(points - seeds) <= 2.0 * _norm(q - p) + 1e-6
     keep = converged & near
     points, index = points[keep], index[keep]
     # The same cusp found from two adjacent segments (it sat on a point): keep one.
@@ -873,8 +915,8 @@ def _insert_cusps(loops: _Loops, images: Array, cusp_points: Array, cusp_images:
     chord = q - p
     position = _dot(cusp_points - p, chord) / np.maximum(_dot(chord, chord), 1e-300)
     # A cusp on a point (to rounding) replaces it; otherwise it is inserted in its segment.
-    on_p = np.hypot(*(cusp_points - p).T) <= 1e-13
-    on_q = ~on_p & (np.hypot(*(cusp_points - q).T) <= 1e-13)
+    on_p = _norm(cusp_points - p) <= 1e-13
+    on_q = ~on_p & (_norm(cusp_points - q) <= 1e-13)
     images = images.copy()
     loops.points[segment[on_p]] = cusp_points[on_p]
     images[segment[on_p]] = cusp_images[on_p]
@@ -900,7 +942,7 @@ def singular_locus(geometry: Geometry, grid: int = GRID) -> SingularLocus:
     empty = np.zeros((0, 2))
     derivative_part = det.forms.copy()
     derivative_part[:, 0, 0] = 0.0  # E_i[0, 0] does not enter J
-    size = float(np.prod(np.linalg.norm(derivative_part, axis=(1, 2))))
+    size = float(np.sqrt((derivative_part * derivative_part).sum(axis=(1, 2))).prod())  # Frobenius norms
     if scale <= 1e-12 * size or not len(vertices):
         return _frozen(SingularLocus(geometry, (), (), empty, empty.copy(), empty.copy(),
                                      everywhere_singular=scale <= 1e-12 * size))
@@ -910,10 +952,15 @@ def singular_locus(geometry: Geometry, grid: int = GRID) -> SingularLocus:
     samples = _sample(det, everything[:, 0], everything[:, 1])
     lifted, offsets, isolated, isolated_curves = [], [], [], []
     kept = np.ones(len(everything), dtype=bool)
+    sizes = [len(points) for points in lifts]
+    images = samples[:, _IMAGE]
+    first = np.cumsum([0, *sizes[:-1]])
+    extents = (np.maximum.reduceat(images, first) - np.minimum.reduceat(images, first)).max(axis=1)
+    tiny = (extents <= ISOLATED_EXTENT * geometry.scale).tolist()
     start = 0
-    for points, offset in zip(lifts, lift_offsets, strict=True):
+    for points, offset, small in zip(lifts, lift_offsets, tiny, strict=True):
         images = samples[start:start + len(points), _IMAGE]
-        if np.ptp(images, axis=0).max() <= ISOLATED_EXTENT * geometry.scale:
+        if small:
             isolated.append(images.mean(axis=0))
             isolated_curves.append(np.vstack([points, points[:1] + offset]))
             kept[start:start + len(points)] = False
