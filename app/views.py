@@ -159,11 +159,10 @@ def tracked(sample: TrackedSample, solution: ForwardSolution) -> Labelled:
 
 
 def solution_views(solutions: Labelled) -> list[SolutionView]:
-    # Built from Python numbers of the right types (``tolist``), so without pydantic's validation:
-    # eight of these per frame cost more to validate than the rest of the frame's views.
+    # From Python numbers (``tolist``): numpy scalars one by one cost more than the validation.
     views = [
-        SolutionView.model_construct(label=label, color=COLORS[label], alpha=(a.real, a.imag),
-                                     beta=(b.real, b.imag), real=real, multiplicity=m)
+        SolutionView(label=label, color=COLORS[label], alpha=(a.real, a.imag), beta=(b.real, b.imag),
+                     real=real, multiplicity=m)
         for label, a, b, real, m in zip(solutions.labels, solutions.alpha.tolist(), solutions.beta.tolist(),
                                         solutions.real.tolist(), solutions.multiplicity.tolist(), strict=True)
     ]
