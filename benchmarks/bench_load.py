@@ -622,7 +622,8 @@ def triple(values: list[float]) -> str:
     return "/".join(f"{pct(values, q):.0f}" for q in (50, 95, 99))
 
 
-def report(results: list[Result], args: argparse.Namespace, load0: tuple[float, float, float]) -> None:
+def report(results: list[Result], args: argparse.Namespace, load0: tuple[float, float, float],
+           speed: list[tuple[float, float]]) -> None:
     def row(label: str, cells: list[str], target: str = "") -> None:
         print(f"{label:<38}" + "".join(f"{c:>29}" for c in cells) + f"  {target}")
 
@@ -674,6 +675,10 @@ def report(results: list[Result], args: argparse.Namespace, load0: tuple[float, 
         "  nginx (% of 1 core)", [("-" if math.isnan(r.proxy_cpu) else f"{r.proxy_cpu:.0f}") for r in results]
     )
     row("  per active student (% of 1 core)", [f"{r.app_cpu / max(1, len(r.students)):.1f}" for r in results])
+    row(
+        "  per frame sent (ms of CPU)",
+        [f"{r.app_cpu * r.seconds * 10 / max(1, sum(s.frames for s in r.students)):.2f}" for r in results],
+    )
     row("students' client CPU (% of 1 core)", [f"{r.client_cpu:.0f}" for r in results])
     row(
         "machine busy / of it not ours (% 1 core)",
@@ -712,6 +717,11 @@ def report(results: list[Result], args: argparse.Namespace, load0: tuple[float, 
         f"load average before the run: {' '.join(f'{x:.1f}' for x in load0)}; "
         f"now: {' '.join(f'{x:.1f}' for x in os.getloadavg())}"
     )
+    (mover0, dragger0), (mover1, dragger1) = speed
+    print(
+        f"machine speed (one frame computed in this process, median CPU): mover {mover0:.2f} ms, "
+        f"dragger {dragger0:.2f} ms before the run; {mover1:.2f} / {dragger1:.2f} ms after"
+    )
     verdicts = []
     for r, values in zip(results, lat_all, strict=True):
         errors = sum(s.errors + s.disconnects for s in r.students)
@@ -726,6 +736,37 @@ def report(results: list[Result], args: argparse.Namespace, load0: tuple[float, 
             f"{'ok' if ok[1] else 'MISSED'}, idle memory {'ok' if ok[2] else 'MISSED'}"
         )
     print("; ".join(verdicts))
+
+
+def reference_frames() -> tuple[float, float]:
+    """This machine's speed now: the median CPU ms of a mover's and a dragger's frame computed in
+    this process (``app.engine.local_engine``: solve, track, views, JSON, the singular locus for
+    each new geometry). The same code takes up to ~1.5x longer when this shared machine is slow, and
+    the load figures move with it: runs are comparable beside this figure."""
+    import dataclasses
+    import statistics
+
+    from app.engine import local_engine
+    from app.protocol import SetGeometry, SetLengths
+    from app.session import Sent, Session
+    from app.views import geometry_model
+    from kinematics import preset
+
+    session, sent = Session("reference", local_engine(), trail_length=200), Sent()
+    session.frame(sent)
+    base = preset("paper-default")
+
+    def cpu_ms(message: Any) -> float:
+        start = time.process_time()
+        session.apply(message)
+        session.frame(sent)
+        return (time.process_time() - start) * 1e3
+
+    movers = [cpu_ms(SetLengths(d=(0.314 + 0.004 * math.cos(k / 20), 0.242 + 0.004 * math.sin(k / 20))))
+              for k in range(150)]
+    draggers = [cpu_ms(SetGeometry(geometry=geometry_model(dataclasses.replace(
+        base, a2=(base.a2[0], -0.12 + 0.04 * k / 30, base.a2[2]))))) for k in range(30)]
+    return statistics.median(movers), statistics.median(draggers)
 
 
 def frames_per_student(result: Result, dragger: bool, count: int) -> float:
@@ -762,8 +803,10 @@ def main() -> None:
         args.students, args.draggers, args.duration, args.idle = 6, 1, 4.0, 20
     args.draggers = max(0, min(args.draggers, args.students))
     load0 = os.getloadavg()
+    speed = [reference_frames()]
     results = [scenario(name, args) for name in ("A", "B") if args.only in (None, name)]
-    report(results, args, load0)
+    speed.append(reference_frames())
+    report(results, args, load0, speed)
 
 
 if __name__ == "__main__":
