@@ -22,6 +22,7 @@ Three implementations of that pipeline:
 from __future__ import annotations
 
 import cmath
+import itertools
 import math
 from dataclasses import dataclass
 from functools import lru_cache
@@ -248,6 +249,7 @@ class Tables:
     scalar_forms: tuple[tuple[tuple[float, ...], ...], ...]  # forms as nested tuples
     homogeneous: Array  # (6, 3): [(leg, power of t), (den^2, num den, num^2)], the biquadratics
     point_matrix: Array  # (9, 45): length_powers @ point_matrix = k0..k8, then ``rotated``'s 36
+    abs_forms: Array  # (6, 3): |forms| as [(leg, row), column]
 
 
 @lru_cache(maxsize=64)
@@ -262,13 +264,15 @@ def tables(geometry: Geometry) -> Tables:
     homogeneous = np.ascontiguousarray(biquadratic.transpose(0, 2, 1).reshape(6, 3))
     point_forms = np.stack((forms, np.abs(forms)))
     point_matrix = np.concatenate((characteristic.T, rotated), axis=1)
-    for array in (characteristic, rotated, point_quadratics, homogeneous, point_forms, point_matrix):
+    abs_forms = np.abs(forms).reshape(6, 3)
+    for array in (characteristic, rotated, point_quadratics, homogeneous, point_forms, point_matrix,
+                  abs_forms):
         array.flags.writeable = False
     return Tables(characteristic, rotated, forms, point_forms, point_quadratics,
                   tuple(tuple(q.real.T.ravel().tolist()) for q in point_quadratics),
                   tuple(np.abs(forms).ravel().tolist()),
                   tuple(tuple(tuple(row) for row in leg) for leg in forms.tolist()), homogeneous,
-                  point_matrix)
+                  point_matrix, abs_forms)
 
 
 def length_powers(d1sq: Array, d2sq: Array) -> Array:
@@ -283,43 +287,61 @@ def length_powers(d1sq: Array, d2sq: Array) -> Array:
     return out.T
 
 
+def _half_angle(x: NDArray[np.generic], y: NDArray[np.generic], yy: NDArray[np.generic],
+                xy: NDArray[np.generic], xx: NDArray[np.generic], square_sum: NDArray[np.generic],
+                out: CArray, sizes: Array) -> None:
+    """The angle theta with tan(theta/2) = x/y into ``out``, given the products yy = y^2, xy = x y,
+    xx = x^2 and square_sum = xx + yy (complex, or real for real x, y); and (|x^2 + y^2|,
+    |y^2 - x^2|, |2 x y|) into ``sizes`` (3, ...): |cos theta| and |sin theta| times the first.
+
+    theta = -i log(zeta), zeta = (y + i x)/(y - i x), so Re = atan2(2 Re(x conj y), |y|^2 - |x|^2)
+    in (-pi, pi] and Im = log(|y - i x| / |y + i x|), by real functions only (numpy's complex
+    arctan costs ~50 complex multiplications). On real x, y the complex formulas give exactly the
+    real ones: Re = atan2(2 x y, y^2 - x^2) and Im = 0, NaN where x^2 + y^2 is 0 or not finite
+    (0 / 0, inf - inf: theta is undetermined there)."""
+    cos = yy - xx
+    sin = xy * 2.0
+    np.abs(square_sum, out=sizes[0])
+    np.abs(cos, out=sizes[1])
+    np.abs(sin, out=sizes[2])
+    if cos.dtype != complex:
+        np.arctan2(sin, cos, out=out.real)
+        np.subtract(square_sum, square_sum, out=out.imag)
+        np.divide(out.imag, square_sum, out=out.imag)
+        return
+    u = np.conj(y)
+    np.multiply(x, u, out=u)
+    total = np.abs(x)
+    total *= total
+    y_size = np.abs(y)
+    y_size *= y_size
+    # (numpy's arctan2 and log are ~2x slower on strided operands: contiguous ones instead)
+    part = u.real * 2.0
+    np.arctan2(part, y_size - total, out=part)
+    out.real = part
+    total += y_size
+    twice = u.imag * 2.0
+    np.add(total, twice, out=part)
+    total -= twice
+    part /= total
+    np.log(part, out=part)
+    part *= 0.5
+    out.imag = part
+
+
 def _theta(x: CArray, y: CArray | None) -> tuple[Array, Array]:
-    """(Re, Im) of the angle theta with tan(theta/2) = x/y (y = 1 when None): theta = -i log(zeta),
-    zeta = (y + i x)/(y - i x), so Re = atan2(2 Re(x conj y), |y|^2 - |x|^2) in (-pi, pi] and
-    Im = log(|y - i x| / |y + i x|), by real functions only."""
-    if y is None:
-        u, yy = x, 1.0
-    else:
-        u = x * np.conj(y)
-        yy = np.square(np.abs(y))
-    xx = np.square(np.abs(x))
-    total = xx + yy
-    twice = 2.0 * u.imag
-    real = np.arctan2(2.0 * u.real, yy - xx)
-    imag = np.log((total + twice) / (total - twice))
-    imag *= 0.5
-    return real, imag
-
-
-def _real_theta(x: Array, y: Array) -> tuple[Array, Array]:
-    """``_theta`` for real x, y: the same real part; the imaginary part is log(1) = 0, NaN where
-    |x|^2 + |y|^2 is 0 or not finite (as ``_theta`` has it)."""
-    yy, xx = np.square(y), np.square(x)
-    total = xx + yy
-    real = np.arctan2(2.0 * (x * y), yy - xx)
-    imag = np.zeros_like(real)
-    imag[~((total > 0) & (total < np.inf))] = np.nan
-    return real, imag
-
-
-def _complex(real: Array, imag: Array) -> CArray:
-    out = np.empty(real.shape, dtype=complex)
-    out.real, out.imag = real, imag
-    return out
+    """(Re, Im) of the angle theta with tan(theta/2) = x/y (y = 1 when None), by ``_half_angle``."""
+    y = np.ones_like(x) if y is None else y
+    yy, xy, xx = y * y, x * y, x * x
+    out, sizes = np.empty(np.shape(x), dtype=complex), np.empty((3, *np.shape(x)))
+    with np.errstate(all="ignore"):
+        _half_angle(x, y, yy, xy, xx, xx + yy, out, sizes)
+    return out.real, out.imag
 
 
 # (c, s) with (cos h, sin h) proportional to them, h = alpha0 / 2: t_alpha = (c w + s) / (c - s w).
-_HALF_TURNS = np.array([[1.0, 0.0], [1.0, 1.0], [0.0, 1.0], [1.0, -1.0]])
+# (rows c and s, a column per rotation: ``take`` then gives both rows in one call)
+_HALF_TURNS = np.array([[1.0, 1.0, 0.0, 1.0], [0.0, 1.0, 1.0, -1.0]])
 
 
 class _Chunk:
@@ -332,7 +354,7 @@ class _Chunk:
 
     def __init__(self, tab: Tables, rotation: NDArray[np.intp], d1sq: Array, d2sq: Array) -> None:
         self.tab, self.d1sq, self.d2sq = tab, d1sq, d2sq
-        self.c, self.s = _HALF_TURNS[rotation].T.copy()
+        self.c, self.s = _HALF_TURNS.take(rotation, axis=1)
         self._factors = {np.dtype(float): (self.c, self.s, -self.s, d1sq, d2sq)}
 
     def factors(self, dtype: np.dtype) -> tuple[NDArray[np.generic], ...]:
@@ -369,15 +391,15 @@ class _Chunk:
         self.pq = pq
 
     def bezout(self) -> tuple[CArray, CArray, CArray]:
-        """(a1, b1, b2) of ``bezout_rows`` (its a2 is -b1)."""
+        """(-a1, b1, b2) of ``bezout_rows`` (its a2 is -b1): -a1 spares ``solve`` two negations."""
         p0, p1, p2, q0, q1, q2 = self.pq
-        a1 = p1 * q2
-        a1 -= q1 * p2
+        minus_a1 = q1 * p2
+        minus_a1 -= p1 * q2
         b1 = p0 * q2
         b1 -= q0 * p2
         b2 = p1 * q0
         b2 -= q1 * p0
-        return a1, b1, b2
+        return minus_a1, b1, b2
 
     def derivative(self, rotated: Array) -> Array:
         """The coefficients (9, n) of the derivative of Res = (c^2 + s^2)^4 times the rotated Eq.
@@ -390,9 +412,9 @@ class _Chunk:
         """One Newton step on the direct resultant b1^2 + a1 b2, with the derivative of the same
         polynomial expanded (``derivative``)."""
         self.evaluate(w)
-        a1, b1, b2 = self.bezout()
+        minus_a1, b1, b2 = self.bezout()
         resultant = b1 * b1
-        resultant += a1 * b2
+        resultant -= minus_a1 * b2
         slope = np.empty_like(w)
         slope[...] = c[8]
         for j in range(7, 0, -1):
@@ -403,10 +425,10 @@ class _Chunk:
         return np.where(np.isfinite(step), w - step, w)
 
     def solutions(self, w: CArray, rotated: Array, real_rows: int) -> tuple[CArray, CArray, Array]:
-        """(alpha, beta, residual) at the roots w (width, n), from ``solve``, ``angles`` and
-        ``residual``. The first ``real_rows`` rows of w are real in every column (canonical order)
-        unless some imaginary part there is nonzero: they are worked on in float64, which gives
-        exactly the numbers complex arithmetic gives on a zero imaginary part, in about half the time."""
+        """(alpha, beta, residual) at the roots w (width, n), from ``solve`` and ``finish``. The
+        first ``real_rows`` rows of w are real in every column (canonical order) unless some
+        imaginary part there is nonzero: they are worked on in float64, which gives exactly the
+        numbers complex arithmetic gives on a zero imaginary part, in about half the time."""
         c = self.derivative(rotated)
         if real_rows <= 0 or w[:real_rows].imag.any():
             real_rows = 0
@@ -414,69 +436,58 @@ class _Chunk:
         for part in (w[:real_rows].real, w[real_rows:]):
             if len(part):
                 self.solve(part, c if part.dtype == c.dtype else c.astype(part.dtype))
-                parts.append((*self.angles(), self.residual()))
+                parts.append(self.finish())
         if len(parts) == 1:
             return parts[0]
         return tuple(np.concatenate(column) for column in zip(*parts, strict=True))  # type: ignore[return-value]
 
     def solve(self, w: CArray | Array, c: Array) -> None:
-        """Correct w, then back-substitute: t_beta = x / y."""
+        """Correct w, then back-substitute: t_beta = x / y, from the larger Bezout row (|a1| + |b1|
+        against |a2| + |b2|, a2 = -b1): -b1 / a1 = b1 / minus_a1, or -b2 / a2 = b2 / b1."""
         self.evaluate(self.correct(w, c))
-        a1, b1, b2 = self.bezout()
-        first = np.abs(a1) >= np.abs(b2)  # |a1| + |b1| >= |a2| + |b2|, as a2 = -b1
+        minus_a1, b1, b2 = self.bezout()
+        first = np.abs(minus_a1) >= np.abs(b2)
         self.x = np.where(first, b1, b2)
-        np.negative(self.x, out=self.x)
-        self.y = np.where(first, a1, -b1)
+        self.y = np.where(first, minus_a1, b1)
 
-    def residual(self) -> Array:
-        """``residuals`` of each solution, from rational cosines and sines (NaN becomes inf)."""
+    def finish(self) -> tuple[CArray, CArray, Array]:
+        """(alpha, beta, residual) after ``solve``: both angles by ``_half_angle``, then the residual
+        from the same products."""
         x, y = self.x, self.y
         xx, xy, yy = x * x, x * y, y * y
         dd, nd, nn = self.monomials
+        angles = np.empty((2, *x.shape), dtype=complex)
+        sizes = np.empty((2, 3, *x.shape))  # ``_half_angle``'s, of alpha and beta
         with np.errstate(all="ignore"):
-            size_a = np.abs(self.square_sum)  # cos = (den^2 - num^2) / size, sin = 2 num den / size
-            size_b = np.abs(xx + yy)
-            f1 = np.abs(dd - nn)
-            f1 /= size_a
-            f2 = np.abs(nd)
-            f2 *= 2.0
-            f2 /= size_a
-            g1 = np.abs(yy - xx)
-            g1 /= size_b
-            g2 = np.abs(xy)
-            g2 *= 2.0
-            g2 /= size_b
-            size_a *= size_b
-            out = None
-            for leg, dsq in enumerate((self.d1sq, self.d2sq)):
-                p0, p1, p2 = self.pq[3 * leg : 3 * leg + 3]
-                e = p0 * yy
-                e += p1 * xy
-                e += p2 * xx
-                m00, m01, m02, m10, m11, m12, m20, m21, m22 = self.tab.scalar_abs_forms[9 * leg : 9 * leg + 9]
-                scale = g1 * m01
-                scale += g2 * m02
-                scale += m00
-                scale += dsq
-                for f, k0, k1, k2 in ((f1, m10, m11, m12), (f2, m20, m21, m22)):
-                    row = g1 * k1
-                    row += g2 * k2
-                    row += k0
-                    row *= f
-                    scale += row
-                scale *= size_a
-                value = np.abs(e)
-                value /= scale
-                out = value if out is None else np.maximum(out, value, out=out)
+            _half_angle(self.num, self.den, dd, nd, nn, self.square_sum, angles[0], sizes[0])
+            _half_angle(x, y, yy, xy, xx, xx + yy, angles[1], sizes[1])
+            residual = self.residual(xx, xy, yy, sizes)
+        return angles[0], angles[1], residual
+
+    def residual(self, xx: NDArray[np.generic], xy: NDArray[np.generic], yy: NDArray[np.generic],
+                 sizes: Array) -> Array:
+        """``residuals`` of each solution, from rational cosines and sines (NaN becomes inf): per leg,
+        |e| = |P0 y^2 + P1 x y + P2 x^2| / (|num^2 + den^2| |x^2 + y^2|) over the size of its terms
+        f^T |E| g + d^2, f and g the (1, |cos|, |sin|) of alpha and beta. Both are multiplied by
+        the two square sums: ``sizes`` (``_half_angle``'s) are those vectors times them."""
+        first, second = sizes
+        # |E| g |x^2 + y^2| for both legs in one product, (6, 3) @ (3, points)
+        weighted = (self.tab.abs_forms @ second.reshape(3, -1)).reshape(2, 3, *xx.shape)
+        squares = first[0] * second[0]
+        out = None
+        for leg, dsq in enumerate((self.d1sq, self.d2sq)):
+            p0, p1, p2 = self.pq[3 * leg : 3 * leg + 3]
+            e = p0 * yy
+            e += p1 * xy
+            e += p2 * xx
+            scale = squares * dsq
+            for f, g in zip(first, weighted[leg], strict=True):
+                scale += f * g
+            value = np.abs(e)
+            value /= scale
+            out = value if out is None else np.maximum(out, value, out=out)
         out[np.isnan(out)] = np.inf
         return out
-
-    def angles(self) -> tuple[CArray, CArray]:
-        theta = _theta if self.w.dtype == complex else _real_theta
-        with np.errstate(all="ignore"):
-            a_re, a_im = theta(self.num, self.den)
-            b_re, b_im = theta(self.x, self.y)
-        return _complex(a_re, a_im), _complex(b_re, b_im)
 
 
 # Seed-and-spread: points are ordered along a Z-order (Morton) curve of their (d1, d2) bounding box,
@@ -527,7 +538,7 @@ def spread_plan(d1: Array, d2: Array) -> list[tuple[NDArray[np.intp], ...]]:
             continue
         starts = np.concatenate(([0], starts))
         ends = np.concatenate((starts[1:], [n]))
-        seeds = (starts + ends - 1) // 2
+        seeds = (starts + ends - 1) >> 1  # (numpy's integer division is several times slower)
         parents = np.full(len(seeds), -1) if previous_seeds is None else previous_seeds[previous_cell[seeds]]
         fresh = ~solved[seeds]
         levels.append((seeds[fresh], parents[fresh]))
@@ -541,6 +552,24 @@ def spread_plan(d1: Array, d2: Array) -> list[tuple[NDArray[np.intp], ...]]:
     return [(order[seeds], np.where(parents >= 0, order[parents], -1)) for seeds, parents in levels]
 
 
+def _pieces(keys: NDArray[np.generic], size: int) -> list[slice]:
+    """Slices of at most ``size`` that cover ``keys`` (equal keys together, as the rows sorted by
+    structure), in near-equal pieces. Runs of equal keys are kept apart, as a piece of one
+    structure needs the least work, unless one side of the boundary is shorter than size / 8: a
+    piece costs ~0.3 ms of numpy calls whatever its size."""
+    if not len(keys):
+        return []
+    edges = [0, *(np.flatnonzero(keys[1:] != keys[:-1]) + 1).tolist(), len(keys)]
+    least = size // 8
+    cuts = [0, *(b for a, b, c in zip(edges, edges[1:], edges[2:], strict=False)
+                 if min(b - a, c - b) >= least), len(keys)]
+    out = []
+    for start, end in itertools.pairwise(cuts):
+        step = -(-(end - start) // -(-(end - start) // size))  # ceil(length / ceil(length / size))
+        out.extend(slice(a, min(a + step, end)) for a in range(start, end, step))
+    return out
+
+
 def _candidates(tab: Tables, d1: Array, d2: Array) -> Array:
     """Eq. (3) in all four rotations, (N, 4, 9)."""
     return (length_powers(d1 * d1, d2 * d2) @ tab.rotated).reshape(len(d1), 4, 9)
@@ -552,6 +581,13 @@ def _pick(candidates: Array, rotation: NDArray[np.intp]) -> Array:
     return candidates.reshape(-1, 9).take(index, axis=0)
 
 
+def _monic_rows(chosen: Array) -> Array:
+    """The monic polynomials (9, n), highest power first, of the rows ``chosen`` (n, 9): in the
+    layout of ``newton_roots``, which takes their transpose without a copy."""
+    with np.errstate(all="ignore"):
+        return chosen.T[::-1] / chosen.T[-1]
+
+
 def _cold(candidates: Array) -> tuple[CArray, NDArray[np.int8], NDArray[np.intp]]:
     """(roots in canonical order, pairs, rotation) by eigenvalues, in the best rotation."""
     rotation = best_rotation(candidates)
@@ -560,17 +596,19 @@ def _cold(candidates: Array) -> tuple[CArray, NDArray[np.int8], NDArray[np.intp]
 
 
 def spread_roots(tab: Tables, d1: Array, d2: Array, skip: NDArray[np.bool_],
-                 levels: list[tuple[NDArray[np.intp], ...]], roots: CArray) -> dict[str, NDArray[np.generic]]:
+                 levels: list[tuple[NDArray[np.intp], ...]], roots: CArray,
+                 rotated: Array | None = None) -> dict[str, NDArray[np.generic]]:
     """Roots in w of Eq. (3) at the points, spread along ``spread_plan``'s ``levels``, written to
     ``roots`` (N, 8) in canonical order (``polynomial.canonical``; NaN where ``skip``) with
-    their ``pairs``, ``rotated`` (N, 9) the polynomials in w, ``rotation`` (index into
-    ROTATIONS), ``close`` (rows solved by eigenvalues or rescued, with two roots within 1e-6 of
-    each other: see ``_close_roots``), and ``stats``."""
+    their ``pairs``, ``rotated`` (N, 9) the polynomials in w (written to the given array, if
+    any), ``rotation`` (index into ROTATIONS), ``close`` (rows solved by eigenvalues or rescued,
+    with two roots within 1e-6 of each other: see ``_close_roots``), and ``stats``."""
     n = len(d1)
     # Every row not skipped is written by some level: only the skipped ones need filling.
     roots[skip] = np.nan
     pairs = np.full(n, 4, dtype=np.int8)  # (skipped rows: not to widen their chunk)
-    rotated = np.empty((n, 9))
+    if rotated is None:
+        rotated = np.empty((n, 9))
     rotated[skip] = 1.0
     rotation = np.zeros(n, dtype=np.int8)
     close = np.zeros(n, dtype=bool)
@@ -618,19 +656,19 @@ def spread_roots(tab: Tables, d1: Array, d2: Array, skip: NDArray[np.bool_],
         grouped = np.argsort(-pairs[parents], kind="stable")
         seeds, parents = seeds[grouped], parents[grouped]
         failed = []
-        for start in range(0, len(seeds), ROOT_CHUNK):
-            rows = seeds[start : start + ROOT_CHUNK]
+        for piece in _pieces(pairs[parents], ROOT_CHUNK):
+            rows = seeds[piece]
             keep = ~skip[rows]
             rows = rows[keep]
             if not rows.size:
                 continue
-            parent_rows = parents[start : start + ROOT_CHUNK][keep]
+            parent_rows = parents[piece][keep]
             rot = rotation[parent_rows].astype(np.intp)
             chosen = _pick(_candidates(tab, d1[rows], d2[rows]), rot)
-            with np.errstate(all="ignore"):
-                monic = chosen[:, ::-1] / chosen[:, -1:]
-            found, ok = newton_roots(monic, roots.take(parent_rows, axis=0), pairs=pairs[parent_rows])
-            ok &= np.isfinite(monic).all(axis=1)
+            monic = _monic_rows(chosen)
+            found, ok = newton_roots(monic.T, roots.take(parent_rows, axis=0), pairs=pairs[parent_rows])
+            ok &= np.isfinite(monic).all(axis=0)
+            monic = monic.T
             roots[rows], pairs[rows], rotation[rows], rotated[rows] = found, pairs[parent_rows], rot, chosen
             stats["warm"] += len(rows)
             stats["certified"] += int(ok.sum())
@@ -673,27 +711,32 @@ def batch_solutions(geometry: Geometry, d1: Array, d2: Array, self_motion_tolera
         size = (biquadratic_size[0] + 4 * d1sq) * (biquadratic_size[1] + 4 * d2sq)
         # (numpy's reduction along a short inner axis is slow: rows of the transposed view instead)
         self_motion[rows] = reduce_rows(np.maximum, np.abs(k).T) <= self_motion_tolerance * size**2
-    # The roots are kept in ``alpha`` until their rows are back-substituted: another array as
-    # large would cost its first-touch page faults (~0.5 ms a MiB here) and its share of the cache.
-    spread = spread_roots(tab, d1, d2, self_motion, spread_plan(d1, d2), alpha)
-    pairs, rotated, rotation = (spread[key] for key in ("pairs", "rotated", "rotation"))
+    # The roots are kept in ``alpha``, and the polynomials in w in ``beta`` (9 of its 16 floats a
+    # row), until their rows are back-substituted (each row is read before it is written): other
+    # arrays as large would cost their first-touch page faults (~0.5 ms a MiB here) and their
+    # share of the cache.
+    polynomials = beta.view(float)  # (``take`` copies a whole array that is not contiguous)
+    spread = spread_roots(tab, d1, d2, self_motion, spread_plan(d1, d2), alpha, polynomials[:, :9])
+    pairs, rotation = spread["pairs"], spread["rotation"]
     suspect = spread["close"]
     # Rows with as many complex pairs together (one width per chunk).
     by_structure = np.argsort(-pairs, kind="stable")
-    for start in range(0, n, CHUNK):
-        rows = by_structure[start : start + CHUNK]
+    worst = np.empty(n)  # the largest residual of each row
+    for piece in _pieces(pairs[by_structure], CHUNK):
+        rows = by_structure[piece]
         structure = pairs[rows]
         width = 8 - int(structure.min())  # the representatives of each row (see ``canonical``)
         chunk = _Chunk(tab, rotation[rows].astype(np.intp), d1[rows] ** 2, d2[rows] ** 2)
-        # (``take`` gathers rows several times faster than fancy indexing; the roots before
-        # alpha[rows] is written.)
+        # (``take`` gathers rows several times faster than fancy indexing; the roots and the
+        # polynomials before alpha[rows] and beta[rows] are written.)
         chunk_roots = alpha.take(rows, axis=0)
         a, b, res = chunk.solutions(np.ascontiguousarray(chunk_roots[:, :width].T),
-                                    rotated.take(rows, axis=0), 8 - 2 * int(structure.max()))
+                                    polynomials.take(rows, axis=0)[:, :9], 8 - 2 * int(structure.max()))
         alpha[rows] = expand(a, structure).T
         beta[rows] = expand(b, structure).T
         residual[rows] = expand(res, structure, conjugate=False).T
-    bad = np.flatnonzero(~(reduce_rows(np.maximum, residual.T) <= POLISH_TOLERANCE) & ~self_motion)
+        worst[rows] = res.max(axis=0)  # (a conjugate's residual is its partner's)
+    bad = np.flatnonzero(~(worst <= POLISH_TOLERANCE) & ~self_motion)
     if bad.size:
         with np.errstate(all="ignore"):
             pa, pb, _ = newton_polish(geometry, d1[bad], d2[bad], alpha[bad], beta[bad], 3)

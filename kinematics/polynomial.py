@@ -167,8 +167,11 @@ _TESTED = (2, 3, 5, 7)  # iterations after which converged rows are taken out
 
 
 def reduce_rows(function: np.ufunc, array: NDArray[np.generic]) -> NDArray[np.generic]:
-    """``function.reduce(array, axis=0)`` for a short leading axis, row by row: numpy's own
-    reduction over a short outer axis is several times slower."""
+    """``function.reduce(array, axis=0)`` for a short leading axis: numpy's own reduction when the
+    rows are contiguous (it is the faster then), else row by row (over the strided rows of a
+    transposed array numpy's is several times slower)."""
+    if array.flags.c_contiguous:
+        return function.reduce(array, axis=0)
     out = array[0].copy()
     for row in array[1:]:
         function(out, row, out=out)
@@ -246,7 +249,7 @@ def newton_roots(monic: NDArray[np.float64], start: NDArray[np.complex128], max_
         return np.zeros((count, width), dtype=complex), np.zeros(count, dtype=bool)
     # Roots along axis 0 and polynomials along axis 1: per-polynomial coefficients then broadcast
     # along the outer axis, which numpy does much faster than along a short inner one.
-    z = np.array(start[:, :width], dtype=complex).T.copy()
+    z = np.array(start[:, :width].T, dtype=complex, order="C")
     a = np.ascontiguousarray(monic.T)  # (rows of a strided view add ~3x slower)
     # The first rows are real in every column (canonical order): Newton's iteration from a real
     # start stays real, so they are iterated in real arithmetic (the same up to rounding, about
@@ -300,7 +303,7 @@ def rescue_starts(monic: NDArray[np.float64], iterates: NDArray[np.complex128]
     a = np.ascontiguousarray(monic.T)
     with np.errstate(all="ignore"):
         value, slope = np.empty_like(z), np.empty_like(z)
-        _value_and_slope(a, z, value, slope)
+        _value_and_slope(a[1:], z, value, slope)
         step = value / slope
         improved = z - step
         size = np.abs(step)
@@ -370,13 +373,15 @@ def smallest_gap_of_representatives(reps: NDArray[np.complex128], pairs: int) ->
 
 def _value_and_slope(a: NDArray[np.generic], z: NDArray[np.generic], value: NDArray[np.generic],
                      slope: NDArray[np.generic]) -> None:
-    """p(z) and p'(z) into ``value`` and ``slope`` (Horner), for the monic polynomials ``a``
-    (9, polynomials, highest power first) at the columns of ``z`` (roots, polynomials)."""
-    np.add(z, a[1], out=value)
+    """p(z) and p'(z) into ``value`` and ``slope`` (Horner), for the monic polynomials with
+    coefficients ``a`` (highest power first, the leading 1 left out: a[k - 1] multiplies
+    z**(8 - k); each of shape (polynomials,) or that of ``z``) at the columns of ``z`` (roots,
+    polynomials)."""
+    np.add(z, a[0], out=value)
     np.add(z, value, out=slope)  # the first Horner step of the slope, from slope = 1
     value *= z
-    value += a[2]
-    for k in range(3, DEGREE + 1):
+    value += a[1]
+    for k in range(2, DEGREE):
         slope *= z
         slope += value
         value *= z
@@ -393,8 +398,11 @@ def _newton_iterate(a: NDArray[np.float64], z: NDArray[np.generic], max_iteratio
     test cost more than the iteration)."""
     count = z.shape[1]
     active = np.arange(count)
-    typed = a.astype(z.dtype, copy=False)  # (numpy adds a float array to a complex one ~2x slower)
-    coefficients = typed
+    # The coefficients repeated for every root, (8, roots, polynomials), in z's dtype: numpy adds
+    # an array of z's shape about twice as fast as one broadcast along the outer axis (and a float
+    # array to a complex one ~2x slower), which repays the copy within one evaluation.
+    coefficients = np.empty((DEGREE, *z.shape), dtype=z.dtype)
+    coefficients[...] = a[1:, None, :]
     value, slope = np.empty_like(z), np.empty_like(z)
     previous = None
     limits: list[tuple[NDArray[np.intp], NDArray[np.generic], NDArray[np.float64]]] = []
@@ -408,23 +416,33 @@ def _newton_iterate(a: NDArray[np.float64], z: NDArray[np.generic], max_iteratio
         if previous is None or iteration not in _TESTED:
             previous = size
             continue
+        # ratio = size / previous, a previous step below 10 _STEP_FLOOR scale (rounding level)
+        # counted as that: then exactly the steps at the floor pass, as they do for any previous
+        # step, and the floor needs no test of its own.
         scale = np.abs(z)
         scale += 1.0
-        ratio = size / previous
-        accepted = size <= _STEP_FLOOR * scale
-        accepted |= (ratio <= 0.1) & (size * ratio * ratio <= _PREDICTED * scale)
-        converged = reduce_rows(np.logical_and, accepted)
-        if not converged.any():
+        ratio = np.multiply(scale, _STEP_FLOOR / 0.1)
+        np.maximum(ratio, previous, out=ratio)
+        np.divide(size, ratio, out=ratio)
+        accepted = ratio <= 0.1
+        ratio *= ratio
+        ratio *= size
+        scale *= _PREDICTED
+        accepted &= ratio <= scale
+        converged = accepted.all(axis=0)
+        done = np.flatnonzero(converged)
+        if not done.size:
             previous = size
             continue
-        done = np.flatnonzero(converged)
-        limits.append((active[done], z.take(done, axis=1), reduce_rows(np.maximum, size).take(done)))
+        limits.append((active[done], z.take(done, axis=1), size.take(done, axis=1).max(axis=0)))
         keep = np.flatnonzero(~converged)
         if not keep.size:
             break
-        active, previous = active[keep], size.take(keep, axis=1)
-        z = z.take(keep, axis=1)
-        coefficients = typed.take(active, axis=1)
+        active, z = active[keep], z.take(keep, axis=1)
+        # (the next iteration's step is the previous one of a test, or not needed)
+        previous = size.take(keep, axis=1) if iteration + 1 in _TESTED else None
+        coefficients = np.empty((DEGREE, *z.shape), dtype=z.dtype)  # (repeating them again is
+        coefficients[...] = a[1:].take(active, axis=1)[:, None, :]  # cheaper than a take of theirs)
         value, slope = np.empty_like(z), np.empty_like(z)
     else:  # the last iterates of the unconverged columns, for a rescue
         limits.append((active, z, np.full(len(active), np.inf)))
@@ -435,11 +453,11 @@ def _gather(pieces: list[tuple[NDArray[np.intp], NDArray[np.generic], NDArray[np
             ) -> tuple[NDArray[np.generic], NDArray[np.float64]]:
     """(values, radius) of ``count`` columns from pieces (columns, values, radius)."""
     if len(pieces) == 1 and len(pieces[0][0]) == count:
-        columns, values, radius = pieces[0]
+        _, values, radius = pieces[0]
         return values, radius  # (columns in order: no earlier column left)
-    columns = np.concatenate([piece[0] for piece in pieces])
-    values = np.empty((pieces[0][1].shape[0], count), dtype=pieces[0][1].dtype)
-    values[:, columns] = np.concatenate([piece[1] for piece in pieces], axis=1)
-    radius = np.empty(count)
-    radius[columns] = np.concatenate([piece[2] for piece in pieces])
-    return values, radius
+    # The pieces' columns are a permutation of range(count): the values are gathered through its
+    # inverse (``take`` along the last axis is several times faster than a scatter along it).
+    inverse = np.empty(count, dtype=np.intp)
+    inverse[np.concatenate([piece[0] for piece in pieces])] = np.arange(count)
+    values = np.concatenate([piece[1] for piece in pieces], axis=1).take(inverse, axis=1)
+    return values, np.concatenate([piece[2] for piece in pieces]).take(inverse)
