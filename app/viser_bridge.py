@@ -106,10 +106,26 @@ FRAMES_SHIM = b"""<script>(() => {
   let interactiveUntil = 0, streamUntil = 0;
   let lastFrame = -Infinity, lastStamp = null, nextId = 1;
   const pending = new Map(); // our id -> {raf} (asked for) | {fire, timer} (waiting)
+  // The WebGL contexts, to flush after each frame's callbacks: the page's compositor reads each 3D
+  // frame back (software compositing) at its commit, and until then the GPU process has seen only
+  // part of the frame's commands. Flushed at once, the software renderer draws the frame while the
+  // main thread lays out and paints the page, and the readback waits less.
+  const contexts = [];
+  const getContext = HTMLCanvasElement.prototype.getContext;
+  HTMLCanvasElement.prototype.getContext = function (type, attributes) {
+    const context = getContext.call(this, type, attributes);
+    const webgl = type === "webgl2" || type === "webgl";
+    if (context && webgl && !contexts.includes(context)) contexts.push(context);
+    return context;
+  };
   const run = (id, callback) => (stamp) => {
     pending.delete(id);
     if (stamp !== lastStamp) { lastStamp = stamp; lastFrame = now(); fresh = Math.max(0, fresh - 1); }
-    callback(stamp);
+    try {
+      callback(stamp);
+    } finally {
+      for (const context of contexts) context.flush();
+    }
   };
   /** When the next 3D frame may be drawn. */
   const due = () => {

@@ -5,8 +5,10 @@
 // Rendering keeps up with a drag by drawing only what the student will still see, and the page
 // stays responsive while it draws (one Plotly.react is 10-20 ms in software rendering):
 // - a state that answers the newest message sent (an isolated change, the final state of a drag)
-//   is drawn in one go, the plots first; its 3D pose (the server flushes it right behind the
-//   frame) is drawn in the same animation frame, after the plots, so both reach the screen
+//   is drawn at once, in the next task (its plots take several frames' time: waiting for an
+//   animation frame first was pure delay), the plots first, yielding once after the first plot so
+//   that its 3D scene message (the server flushes it right behind the frame) is taken in; its 3D
+//   pose is then drawn in the animation frame that paints the plots, so both reach the screen
 //   together (holding the 3D frame back until the plots were painted cost two frames more);
 //   input waiting for the frame is sent before it draws;
 // - a superseded state (a newer d or geometry was sent and its frame is on its way) draws the
@@ -77,8 +79,12 @@ export class Store {
     else if (frame.solutions) this._extendTrails(frame.solutions);
     if (this.error && (this.error.local || frame.seq > (this.error.seq ?? -1))) this.setError(null);
     // The newest state (the end of a drag, an isolated change): its 3D frame is not spaced out.
-    if (!this.superseded()) this.settleViews();
-    this._schedule();
+    if (this.superseded()) {
+      this._schedule();
+    } else {
+      this.settleViews();
+      this._scheduleNow();
+    }
   }
 
   /** An error replaces nothing: the last good state stays drawn; the status line shows it. */
@@ -163,6 +169,15 @@ export class Store {
     requestAnimationFrame(() => this._render());
   }
 
+  /** Draw in the next task rather than the next animation frame: for the newest state, whose
+   *  plots take several frames' time anyway (the wait for the animation frame, up to 17 ms, was
+   *  pure delay). A pass already scheduled draws it too. */
+  _scheduleNow() {
+    if (this._scheduled) return;
+    this._scheduled = true;
+    nextTask().then(() => this._render());
+  }
+
   /** Draw again after ``ms`` (what was deferred), unless a frame comes first. */
   _later(ms) {
     const due = performance.now() + ms;
@@ -194,6 +209,7 @@ export class Store {
     const drawing = [];
     let deferred = 0;     // ms until the first deferred plot may draw
     let drew = false;     // a plot was drawn in this pass
+    let yielded = false;  // this pass let other tasks in (the 3D view's scene message) once
     // On a slow machine the plots take longer: they are then deferred longer too.
     const cost = this._panels.reduce((sum, entry) => sum + (entry.deferrable ? entry.cost : 0), 0);
     const spacing = Math.max(DEFER_MS, DEFER_SHARE * cost);
@@ -206,7 +222,11 @@ export class Store {
       if (!entry.pending.size || held(entry)) continue;
       // A superseded state yields between two plots (its successor, a pointer move, the 3D view get
       // in); one that is not draws in one go (fastest to the screen) unless input is waiting.
-      if (entry.heavy && drew && (superseded || inputPending())) {
+      // The newest state yields once, after its first plot: its 3D scene message (flushed right
+      // behind the frame) is taken in then, so the 3D view draws in the animation frame that
+      // paints the plots rather than one later.
+      if (entry.heavy && drew && (superseded || inputPending() || !yielded)) {
+        yielded = true;
         await nextTask();
         if (pass !== this._pass || (this.state.seq ?? -1) !== seq) return; // the next pass draws the newest
         superseded = this.superseded();
