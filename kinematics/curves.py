@@ -20,8 +20,9 @@ vertical tangents are samples.
 
 The polylines are cut at the seams of the torus [-pi, pi]^2, the seam points projected back onto the
 curve in closed form. The work is a fixed number of numpy calls per curve, on all its pieces at once
-(a piece at a time, numpy's per-call cost on a few hundred points dominated); the few scalars
-(the quartic, the nodes, the seam points: at most two per seam line) are plain Python.
+(a piece at a time, numpy's per-call cost on a few hundred points dominated), and where both curves
+are needed (``constraint_curves``) on the pieces of both; the few scalars (the quartic, the nodes,
+the seam points: at most two per seam line) are plain Python.
 
 The intersections are the distinct real solutions of ``solver.solve`` (one point per solution,
 with its multiplicity), so that panel p8 always shows the same points as the other panels; at a
@@ -30,10 +31,13 @@ self-motion they are the isolated solutions and ``shared`` holds the common comp
 
 from __future__ import annotations
 
+import bisect
 import cmath
 import functools
 import itertools
 import math
+import threading
+from collections import OrderedDict
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -143,7 +147,8 @@ def _roots_of(abc: tuple[float, float, float]) -> tuple[float, float]:
 
 def _nearest_root(abc: tuple[float, float, float], guess: float) -> float:
     """The root of A + B cos x + C sin x nearest to ``guess`` (returned near ``guess``)."""
-    plus, minus = ((root - guess + PI) % TWO_PI - PI for root in _roots_of(abc))
+    plus, minus = _roots_of(abc)
+    plus, minus = (plus - guess + PI) % TWO_PI - PI, (minus - guess + PI) % TWO_PI - PI
     return guess + (plus if abs(plus) <= abs(minus) else minus)
 
 
@@ -188,13 +193,14 @@ def _polish_node(form: _Form, size: float, alpha: float) -> tuple[float, float] 
 def _discriminant_form(form: _Form) -> _Trig2:
     """D = B^2 + C^2 - A^2 as (d0, d1 cos, d1 sin, d2 cos, d2 sin): the squares of the columns
     u0 + u1 cos x + u2 sin x of E, with cos^2 = (1 + cos 2x) / 2 and so on."""
-    d = [0.0] * 5
-    for column, weight in ((0, -1.0), (1, 1.0), (2, 1.0)):
-        u0, u1, u2 = form[0][column], form[1][column], form[2][column]
-        for k, term in enumerate((u0 * u0 + (u1 * u1 + u2 * u2) / 2, 2 * u0 * u1, 2 * u0 * u2,
-                                  (u1 * u1 - u2 * u2) / 2, u1 * u2)):
-            d[k] += weight * term
-    return d[0], d[1], d[2], d[3], d[4]
+    minus_a, b, c = (_squared(form[0][column], form[1][column], form[2][column]) for column in range(3))
+    return (b[0] - minus_a[0] + c[0], b[1] - minus_a[1] + c[1], b[2] - minus_a[2] + c[2],
+            b[3] - minus_a[3] + c[3], b[4] - minus_a[4] + c[4])
+
+
+def _squared(u0: float, u1: float, u2: float) -> _Trig2:
+    """(u0 + u1 cos x + u2 sin x)^2 as a trigonometric polynomial of degree 2 (``_Trig2``)."""
+    return u0 * u0 + (u1 * u1 + u2 * u2) / 2, 2 * u0 * u1, 2 * u0 * u2, (u1 * u1 - u2 * u2) / 2, u1 * u2
 
 
 def _discriminant(d: _Trig2, alpha: float) -> float:
@@ -401,20 +407,21 @@ class _Segments(NamedTuple):
     """The segments of all pieces of a curve, in order: a segment is a theta interval [t0, t1] of
     one piece on which the sign of omega is constant.
 
-    ``columns``: per segment ``(lo, hi - lo, sign)``, also as the (3, S) array ``table``; ``t1``,
+    ``columns``: per segment ``(lo, hi - lo, sign)``; ``t1``,
     ``min_steps``; ``opens``: True where the segment starts a piece (else it continues the previous
     one and shares its first sample with the previous segment's last). ``grid``: the first-pass
     thetas of each segment with their ``(1 - cos theta) / 2``; ``exact``: (segment, at its end?,
-    beta) where a sample is a polished node.
+    beta) where a sample is a polished node. ``curves``: where the segments of several curves are
+    sampled together (``_joined``), the first segment of each curve after the first.
     """
 
     columns: list[tuple[float, float, float]]
-    table: Array
     t1: list[float]
     min_steps: list[int]
     opens: list[bool]
     grid: list[tuple[Array, Array]]
     exact: list[tuple[int, bool, float]]
+    curves: tuple[int, ...] = ()
 
 
 def _segments(pieces: list[_Piece], near: list[tuple[float, float]]) -> _Segments:
@@ -450,7 +457,17 @@ def _segments(pieces: list[_Piece], near: list[tuple[float, float]]) -> _Segment
             exact += [(first, False, piece.start_beta), (len(columns) - 1, True, piece.start_beta)]
         if piece.middle_beta is not None:
             exact.append((first + edges.index(PI) - 1, True, piece.middle_beta))
-    return _Segments(columns, np.array(columns).T, t1s, min_steps, opens, grid, exact)
+    return _Segments(columns, t1s, min_steps, opens, grid, exact)
+
+
+def _joined(first: _Segments, second: _Segments) -> _Segments:
+    """The segments of two curves, to be sampled in one pass (numpy's per-call cost, not the number
+    of samples, is most of the sampling's: two curves together cost little more than one)."""
+    shift = len(first.columns)
+    return _Segments(first.columns + second.columns, first.t1 + second.t1, first.min_steps + second.min_steps,
+                     first.opens + second.opens, first.grid + second.grid,
+                     first.exact + [(index + shift, at_end, beta) for index, at_end, beta in second.exact],
+                     (shift,))
 
 
 def _with_sin_squared(theta: Array) -> tuple[Array, Array]:
@@ -469,27 +486,41 @@ def _thetas(piece: _Piece, alpha: float) -> list[float]:
 
 def _powers(form: Array) -> Array:
     """``(1 + u^2) (-A, B, C)`` as a quadratic in ``u = tan(alpha / 2)``: rows -A, B, C, columns the
-    coefficients of 1, u, u^2 (as ``(1 + u^2) (1, cos alpha, sin alpha) = (1 + u^2, 1 - u^2, 2 u)``)."""
-    constant, cosine, sine = form.tolist()
-    return np.array([[sign * (constant[j] + cosine[j]), sign * 2 * sine[j], sign * (constant[j] - cosine[j])]
-                     for j, sign in ((0, -1.0), (1, 1.0), (2, 1.0))])
+    coefficients of 1, u, u^2 (as ``(1 + u^2) (1, cos alpha, sin alpha) = (1 + u^2, 1 - u^2, 2 u)``).
+    ``form``: (3, 3), or (K, 3, 3) for K curves: their rows one after the other, (3 K, 3)."""
+    rows = []
+    for constant, cosine, sine in form.reshape(-1, 3, 3).tolist():
+        rows += [[sign * (constant[j] + cosine[j]), sign * 2 * sine[j], sign * (constant[j] - cosine[j])]
+                 for j, sign in ((0, -1.0), (1, 1.0), (2, 1.0))]
+    return np.array(rows)
 
 
-def _curve_points(powers: Array, params: Array, sin_squared: Array) -> tuple[Array, Array]:
+def _curve_points(powers: Array, params: Array, sin_squared: Array, splits: list[int]
+                  ) -> tuple[Array, Array]:
     """(alpha, beta) at ``sin_squared`` = sin^2(theta / 2) for per-sample ``params`` (rows lo,
     hi - lo, sign, ...): ``alpha = lo + (hi - lo) sin^2(theta / 2)``, ``beta = phi + sign omega``.
+    ``powers``: ``_powers`` of one or more curves, the samples of curve k + 1 from ``splits[k]`` on.
 
     Both with as few transcendental calls as possible: (A, B, C) is taken times ``1 + u^2`` (which
     changes neither phi nor omega), a quadratic in ``u = tan(alpha / 2)``, and ``beta`` is one
     angle, exp(i beta) ~ (B + i C)(-A + i sign sqrt D), so the samples cost one tan and one atan2.
     """
-    alpha = params[0] + params[1] * sin_squared
+    alpha = params[1] * sin_squared
+    alpha += params[0]
     u = np.empty((3, alpha.size))  # (1, u, u^2)
     u[0] = 1.0
-    np.tan(0.5 * alpha, out=u[1])
+    np.multiply(alpha, 0.5, out=u[1])
+    np.tan(u[1], out=u[1])
     np.multiply(u[1], u[1], out=u[2])
-    abc = powers @ u  # rows -A, B, C (OpenBLAS does a product this small on the calling thread)
-    root = np.sqrt(np.maximum(_DISCRIMINANT @ (abc * abc), 0.0))
+    # Rows -A, B, C of each curve at every sample (one product: OpenBLAS does one this small on the
+    # calling thread), then each sample's own.
+    abc = powers @ u
+    for k, (lo, hi) in enumerate(itertools.pairwise([*splits, alpha.size]), start=1):
+        abc[:3, lo:hi] = abc[3 * k:3 * k + 3, lo:hi]
+    abc = abc[:3]
+    root = _DISCRIMINANT @ np.multiply(abc, abc, out=u)
+    np.maximum(root, 0.0, out=root)
+    np.sqrt(root, out=root)
     root *= params[2]
     minus_a, b, c = abc
     return alpha, np.arctan2(b * root + c * minus_a, b * minus_a - c * root)
@@ -497,33 +528,41 @@ def _curve_points(powers: Array, params: Array, sin_squared: Array) -> tuple[Arr
 
 def _sample(form: Array, segments: _Segments, spacing: float) -> tuple[Array, list[int]]:
     """All pieces sampled at about ``spacing`` of arc length, beta unwrapped along each piece:
-    ((N, 2) points, the index where each piece starts).
+    ((N, 2) points, the index where each piece starts). ``form``: (3, 3), or (K, 3, 3) for the
+    K curves of ``segments`` (``_joined``).
 
     Where a step comes out longer than ``_LONGEST`` spacings (a sharp turn the grid did not
     resolve), the segment is sampled again from a grid refined by the samples just taken.
     """
     powers, grid = _powers(form), list(segments.grid)
+    longest = (_LONGEST * spacing) ** 2
     for _ in range(_REFINEMENTS):
         theta, params, begins, ends = _equal_arc(powers, segments, grid, spacing)
-        points = np.empty((theta.size, 2))
-        points[:, 0], points[:, 1] = _curve_points(powers, params, _with_sin_squared(theta)[1])
+        alpha, beta = _curve_points(powers, params, _with_sin_squared(theta)[1],
+                                    [begins[index] for index in segments.curves])
         for index, at_end, node_beta in segments.exact:
-            points[ends[index] if at_end else begins[index], 1] = node_beta
+            beta[ends[index] if at_end else begins[index]] = node_beta
         starts = [begin for begin, opens in zip(begins, segments.opens, strict=True) if opens]
         between = [start - 1 for start in starts[1:]]  # the steps from one piece to the next
-        step = points[1:] - points[:-1]
-        jumps = np.rint(step[:, 1] * (1 / TWO_PI))
+        d_beta = beta[1:] - beta[:-1]
+        jumps = np.rint(d_beta * (1 / TWO_PI))
         jumps[between] = 0.0
-        step[:, 1] -= TWO_PI * jumps
-        points[1:, 1] -= TWO_PI * np.add.accumulate(jumps)  # unwrap beta along each piece
-        squares = step[:, 0] * step[:, 0] + step[:, 1] * step[:, 1]
+        d_beta -= TWO_PI * jumps
+        squares = alpha[1:] - alpha[:-1]
+        squares *= squares
+        squares += d_beta * d_beta
         squares[between] = 0.0
-        if squares.max() <= (_LONGEST * spacing) ** 2:
+        if squares.max() <= longest:
             break
         # Step i ends at sample i + 1: refine the segments those samples belong to.
-        long = np.flatnonzero(squares > (_LONGEST * spacing) ** 2) + 1
+        long = np.flatnonzero(squares > longest) + 1
         for index in set((np.searchsorted(begins, long, side="right") - 1).tolist()):
             grid[index] = _with_sin_squared(np.union1d(grid[index][0], theta[begins[index]:ends[index] + 1]))
+    # Columns alpha and beta, beta unwrapped along each piece (1-D arrays until here: contiguous).
+    points = np.empty((alpha.size, 2))
+    points[:, 0] = alpha
+    points[0, 1] = beta[0]
+    np.subtract(beta[1:], TWO_PI * np.add.accumulate(jumps, out=jumps), out=points[1:, 1])
     return points, starts
 
 
@@ -532,35 +571,74 @@ def _equal_arc(powers: Array, segments: _Segments, grid: list[tuple[Array, Array
     """Thetas at about ``spacing`` of arc length along each segment (a continuing one skips its first,
     shared, sample): (theta, per-sample rows lo, hi - lo, sign, ..., each segment's first and last
     sample). The arc length is measured on each segment's ``grid``."""
-    counts = [theta.size for theta, _ in grid]
-    theta = np.concatenate([theta for theta, _ in grid])
-    alpha, beta = _curve_points(powers, np.repeat(segments.table, counts, axis=1),
-                                np.concatenate([sin_squared for _, sin_squared in grid]))
+    counts = tuple(theta.size for theta, _ in grid)
+    theta, sin_squared = _joined_grid(grid)
+    alpha, beta = _curve_points(powers, np.array(segments.columns).T.repeat(counts, axis=1), sin_squared,
+                                [sum(counts[:index]) for index in segments.curves])
     d_beta = beta[1:] - beta[:-1]
     d_beta -= TWO_PI * np.rint(d_beta * (1 / TWO_PI))
+    d_alpha = alpha[1:] - alpha[:-1]
+    d_alpha *= d_alpha
+    d_alpha += d_beta * d_beta
     arc = np.empty(theta.size)
     arc[0] = 0.0
-    np.hypot(alpha[1:] - alpha[:-1], d_beta, out=arc[1:])
-    lasts = [total - 1 for total in itertools.accumulate(counts)]
-    arc[[last + 1 for last in lasts[:-1]]] = 1.0  # a gap between segments: no interpolation across
+    np.sqrt(d_alpha, out=arc[1:])  # (np.hypot is several times slower)
+    gaps, ends_of_grids = _grid_bounds(counts)
+    arc[gaps] = 1.0  # a gap between segments: no interpolation across
     np.add.accumulate(arc, out=arc)
-    at_ends = arc[[last - count + 1 for last, count in zip(lasts, counts, strict=True)] + lasts].tolist()
+    at_ends = arc[ends_of_grids].tolist()
     # Per segment (a few, in Python): samples at arc length base + per_step * k (k: index on the curve).
     columns, samples, begins, ends = [], [], [], []
-    for s, (opens, column) in enumerate(zip(segments.opens, segments.columns, strict=True)):
-        arc_first, length = at_ends[s], at_ends[len(counts) + s] - at_ends[s]
-        steps = min(max(math.ceil(length / spacing), segments.min_steps[s]), _MAX_STEPS)
-        begin = ends[-1] + 1 if ends else 0
+    end = -1
+    count = len(counts)
+    for column, opens, min_steps, arc_first, arc_last in zip(
+            segments.columns, segments.opens, segments.min_steps, at_ends[:count], at_ends[count:],
+            strict=True):
+        length = arc_last - arc_first
+        steps = min(max(math.ceil(length / spacing), min_steps), _MAX_STEPS)
+        begin = end + 1
         per_step = length / steps
         columns.append((*column, arc_first - per_step * (begin - (not opens)), per_step))
         samples.append(steps + opens)
         begins.append(begin)
-        ends.append(begin + steps + opens - 1)
-    params = np.repeat(np.array(columns).T, samples, axis=1)
+        end = begin + steps + opens - 1
+        ends.append(end)
+    params = np.array(columns).T.repeat(samples, axis=1)
     theta = np.interp(params[3] + params[4] * np.arange(params.shape[1]), arc, theta)
     theta[ends] = segments.t1  # exact ends: the vertical tangents and nodes are samples
     theta[[begin for begin, opens in zip(begins, segments.opens, strict=True) if opens]] = 0.0
     return theta, params, begins, ends
+
+
+def _joined_grid(grid: list[tuple[Array, Array]]) -> tuple[Array, Array]:
+    """All segments' first-pass thetas one after the other, and their sin^2(theta / 2)."""
+    halves = tuple(_HALF_GRID_IDS.get(id(theta)) for theta, _ in grid)
+    if None in halves:
+        return np.concatenate([theta for theta, _ in grid]), np.concatenate([square for _, square in grid])
+    return _standard_grid(halves)  # type: ignore[arg-type]
+
+
+# The standard grids of _HALF_GRIDS by id (they live as long as the module: no other array has one).
+_HALF_GRID_IDS = {id(theta): key for key, (theta, _) in _HALF_GRIDS.items()}
+
+
+@functools.lru_cache(maxsize=64)
+def _standard_grid(halves: tuple[tuple[float, float], ...]) -> tuple[Array, Array]:
+    """``_joined_grid`` where every grid is one of _HALF_GRIDS (no near-crossing): the same few
+    layouts every frame, so joined once (read-only)."""
+    theta = np.concatenate([_HALF_GRIDS[half][0] for half in halves])
+    sin_squared = np.concatenate([_HALF_GRIDS[half][1] for half in halves])
+    theta.flags.writeable = sin_squared.flags.writeable = False
+    return theta, sin_squared
+
+
+@functools.lru_cache(maxsize=64)
+def _grid_bounds(counts: tuple[int, ...]) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """For grids of ``counts`` points one after the other: the index of each grid's first point but
+    the first one's, and of every grid's first point then every grid's last."""
+    lasts = [total - 1 for total in itertools.accumulate(counts)]
+    firsts = [last - count + 1 for last, count in zip(lasts, counts, strict=True)]
+    return np.array(firsts[1:], dtype=np.intp), np.array(firsts + lasts, dtype=np.intp)
 
 
 # --- Cutting at the seams ----------------------------------------------------------------------
@@ -576,9 +654,10 @@ class _SeamPoint(NamedTuple):
     opening: tuple[float, float]
 
 
-def _cut(points: Array, starts: list[int], form: Array) -> list[Array]:
+def _cut(points: Array, starts: list[int], forms: list[Array], firsts: list[int]) -> list[list[Array]]:
     """Cut unwrapped polylines (``points``, each starting at an index of ``starts``) at the seams
-    alpha, beta = (2k + 1) pi and fold the parts into the square: all polylines of a curve at once.
+    alpha, beta = (2k + 1) pi and fold the parts into the square: all polylines of one or two
+    curves at once (curve k, of ``forms[k]``, from polyline ``firsts[k]`` on), the parts per curve.
 
     A sample in cell (i, j) of the lattice of seams, ``round(point / 2 pi)``, is shifted by
     -2 pi (i, j); a seam point is folded once as the end of the part before it and once as the
@@ -592,11 +671,15 @@ def _cut(points: Array, starts: list[int], form: Array) -> list[Array]:
     crossed = changed[:, 0] | changed[:, 1]
     crossed[[start - 1 for start in starts[1:]]] = False  # from one piece to the next is no crossing
     (crossing,) = crossed.nonzero()
-    seams = _seam_points(points, crossing, form.tolist()) if crossing.size else []
+    splits = [starts[first] for first in firsts[1:]]  # the first sample of each curve after the first
+    seams = _seam_points(points, crossing, [form.tolist() for form in forms], splits) if crossing.size else []
     joined = np.empty((len(points) + 2 * len(seams), 2))
     bounds: list[tuple[int, int]] = []  # of each part in joined
+    curve_bounds = []  # the first part of each curve
     k = size = 0
-    for start, end in zip(starts, [*starts[1:], len(points)], strict=True):
+    for index, (start, end) in enumerate(zip(starts, [*starts[1:], len(points)], strict=True)):
+        if index in firsts:
+            curve_bounds.append(len(bounds))
         low, begin = start, size
         while k < len(seams) and seams[k].after < end:
             seam = seams[k]
@@ -611,7 +694,9 @@ def _cut(points: Array, starts: list[int], form: Array) -> list[Array]:
         joined[size:size + end - low] = folded[low:end]
         size += end - low
         bounds.append((begin, size))
-    return [part for begin, end in bounds if not _is_sliver(part := joined[begin:end])]
+    return [[joined[begin:end] for begin, end in bounds[lo:hi]
+             if end - begin > 4 or not _is_sliver(joined[begin:end])]  # (only a short part can be one)
+            for lo, hi in zip(curve_bounds, [*curve_bounds[1:], len(bounds)], strict=True)]
 
 
 def _is_sliver(part: Array) -> bool:
@@ -620,9 +705,11 @@ def _is_sliver(part: Array) -> bool:
     return len(part) < 2 or (len(part) <= 4 and float(np.abs(np.diff(part, axis=0)).sum()) < 1e-7)
 
 
-def _seam_points(points: Array, crossing: NDArray[np.intp], form: _Form) -> list[_SeamPoint]:
+def _seam_points(points: Array, crossing: NDArray[np.intp], forms: list[_Form], splits: list[int]
+                 ) -> list[_SeamPoint]:
     """The seam points on the steps ``points[i] -> points[i + 1]`` for ``i`` in ``crossing``, in
-    order along the polylines (a step past a corner crosses two seams, ordered along it).
+    order along the polylines (a step past a corner crosses two seams, ordered along it); the
+    samples of curve k + 1 (of ``forms[k + 1]``) start at ``splits[k]``.
 
     The crossing is interpolated, then its other coordinate is put on the curve in closed form (the
     nearest root of A + B cos x + C sin x on that seam line): at most two per seam line, so a few
@@ -630,15 +717,17 @@ def _seam_points(points: Array, crossing: NDArray[np.intp], form: _Form) -> list
     """
     out = []
     for after, (a, b) in zip(crossing.tolist(), points[crossing[:, None] + _STEP].tolist(), strict=True):
+        form = forms[bisect.bisect_right(splits, after)]
         cell = [round(a[0] * (1 / TWO_PI)), round(a[1] * (1 / TWO_PI))]  # as _cut's np.rint
         crossings = []
         for axis in (0, 1):
-            cell_b = round(b[axis] * (1 / TWO_PI))
-            step = 1 if cell_b > cell[axis] else -1
-            for k in range(cell[axis], cell_b, step):
-                seam = (2 * max(k, k + step) - 1) * PI
+            k, end = cell[axis], round(b[axis] * (1 / TWO_PI))
+            while k != end:  # the seams from cell k to cell end (mostly one, on one of the axes)
+                step = 1 if end > k else -1
+                seam = (2 * k + step) * PI
                 t = min(max((seam - a[axis]) / (b[axis] - a[axis]), 0.0), 1.0)
                 crossings.append((t, axis, seam, step))
+                k += step
         for t, axis, seam, step in sorted(crossings) if len(crossings) > 1 else crossings:
             other = 1 - axis
             guess = a[other] + t * (b[other] - a[other])
@@ -666,20 +755,73 @@ def constraint_curve_polylines(geometry: Geometry, d: float, leg: int, spacing: 
     """
     if leg not in (0, 1):
         raise ValueError(f"leg must be 0 or 1 (got {leg!r})")
+    return _polylines(geometry, float(d), leg, _checked_spacing(spacing))
+
+
+def _checked_spacing(spacing: float) -> float:
     if not spacing > 0:
         raise ValueError(f"spacing must be > 0 (got {spacing!r})")
-    return _polylines(geometry, float(d), leg, float(spacing))
+    return float(spacing)
 
 
-@functools.lru_cache(maxsize=256)
-def _polylines(geometry: Geometry, d: float, leg: int, spacing: float) -> Polylines:
-    form = _leg_form(geometry, d, leg)
-    pieces, near, extras = _pieces(form, spacing)
-    out = _cut(*_sample(form, _segments(pieces, near), spacing), form) if pieces else []
-    out += extras
-    for line in out:
-        line.flags.writeable = False
-    return tuple(out)
+class _Memo:
+    """The polylines of the last ``size`` curves used, by (geometry, d, leg, spacing): as
+    ``functools.lru_cache``, but it tells which of several curves it lacks, so that those are
+    sampled together (``_compute``) while one that is still remembered is not sampled again."""
+
+    def __init__(self, size: int) -> None:
+        self._size = size
+        self._lines: OrderedDict[tuple[Geometry, float, int, float], Polylines] = OrderedDict()
+        self._lock = threading.Lock()  # the server calls in from several threads
+
+    def __call__(self, geometry: Geometry, d: float, leg: int, spacing: float) -> Polylines:
+        return self.curves(geometry, [(d, leg)], spacing)[0]
+
+    def curves(self, geometry: Geometry, curves: list[tuple[float, int]], spacing: float) -> list[Polylines]:
+        """The polylines of each curve (d, leg) of ``geometry``."""
+        keys = [(geometry, d, leg, spacing) for d, leg in curves]
+        with self._lock:
+            found = [self._lines.get(key) for key in keys]
+            for key, lines in zip(keys, found, strict=True):
+                if lines is not None:
+                    self._lines.move_to_end(key)
+        missing = [i for i, lines in enumerate(found) if lines is None]
+        if not missing:
+            return found  # type: ignore[return-value]
+        computed = _compute(geometry, [curves[i] for i in missing], spacing)
+        with self._lock:
+            for i, lines in zip(missing, computed, strict=True):
+                found[i] = self._lines[keys[i]] = lines
+            while len(self._lines) > self._size:
+                self._lines.popitem(last=False)
+        return found  # type: ignore[return-value]
+
+    def cache_clear(self) -> None:
+        with self._lock:
+            self._lines.clear()
+
+
+def _compute(geometry: Geometry, curves: list[tuple[float, int]], spacing: float) -> list[Polylines]:
+    """The polylines of one or two curves (d, leg): the pieces of each, then all sampled in one pass."""
+    forms = [_leg_form(geometry, d, leg) for d, leg in curves]
+    found = [_pieces(form, spacing) for form in forms]
+    out = [list(extras) for _, _, extras in found]
+    drawn = [i for i, (pieces, _, _) in enumerate(found) if pieces]  # those with pieces to sample
+    if drawn:
+        segments = [_segments(found[i][0], found[i][1]) for i in drawn]
+        joined = segments[0] if len(segments) == 1 else _joined(segments[0], segments[1])
+        points, starts = _sample(np.array([forms[i] for i in drawn]), joined, spacing)
+        firsts = [0, sum(segments[0].opens)][:len(drawn)]  # the first polyline of each curve
+        for i, lines in zip(drawn, _cut(points, starts, [forms[i] for i in drawn], firsts), strict=True):
+            out[i][:0] = lines
+    for lines in out:
+        for line in lines:
+            line.flags.writeable = False
+    return [tuple(lines) for lines in out]
+
+
+# The curves last drawn (read-only arrays).
+_polylines = _Memo(256)
 
 
 def _relative_residual(geometry: Geometry, d: float, leg: int, points: Array) -> Array:
@@ -717,7 +859,11 @@ def intersection_points(solution: ForwardSolution) -> tuple[Array, NDArray[np.in
     real = solution.real.tolist()
     points, multiplicity = [], []
     for cluster in solution.clusters:
-        if all(real[i] for i in cluster):
+        if len(cluster) == 1:  # the usual case: _mean_angle of one angle wraps it
+            if real[cluster[0]]:
+                points.append([_wrap(alpha[cluster[0]]), _wrap(beta[cluster[0]])])
+                multiplicity.append(1)
+        elif all(real[i] for i in cluster):
             points.append([_mean_angle([alpha[i] for i in cluster]), _mean_angle([beta[i] for i in cluster])])
             multiplicity.append(len(cluster))
     array = np.array(points, dtype=float).reshape(-1, 2)
@@ -746,8 +892,8 @@ def constraint_curves(geometry: Geometry, d1: float, d2: float, solution: Forwar
     elif (solution.geometry, solution.d1, solution.d2) != (geometry, float(d1), float(d2)):
         raise ValueError("solution is not solve(geometry, d1, d2)")
     d1, d2 = solution.d1, solution.d2
-    curve1 = constraint_curve_polylines(geometry, d1, 0, spacing)
-    curve2 = constraint_curve_polylines(geometry, d2, 1, spacing)
+    # Both curves at once: a drag changes both lengths, and they are sampled together.
+    curve1, curve2 = _polylines.curves(geometry, [(d1, 0), (d2, 1)], _checked_spacing(spacing))
     points, multiplicity = intersection_points(solution)
     shared: Polylines = ()
     if solution.status == "self-motion":

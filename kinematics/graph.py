@@ -16,6 +16,7 @@ other one (the usual case) all zeros are simple and ``solve`` is not needed; oth
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,7 +34,8 @@ Array = NDArray[np.float64]
 # well above the float64 spread of a triple root (~6e-5), so the fast path never sees a multiple one.
 SEPARATION = 1e-3
 T_WINDOW = (-3.0, 3.0)
-_LENGTH_TERM = np.array([[1.0, 0.0, 1.0], [0.0, 0.0, 0.0], [1.0, 0.0, 1.0]])
+# The entries of B_i that a length d_i lowers by d_i^2: those of (1 + s^2)(1 + t^2), row-major.
+_LENGTH_ENTRIES = (0, 2, 6, 8)
 
 
 @dataclass(frozen=True)
@@ -84,10 +86,53 @@ def bounded_form(coefficients: Array, alpha: Array) -> Array:
     return np.where(small_sin, forward, backward) * lead**degree
 
 
-def _is_identically_zero(geometry: Geometry, d1: float, d2: float, coefficients: Array) -> bool:
-    p, q = (model.biquadratics(geometry)[i] - d**2 * _LENGTH_TERM for i, d in enumerate((d1, d2)))
-    scale = (np.abs(p).sum() * np.abs(q).sum()) ** 2
-    return bool(np.abs(coefficients).max() <= SELF_MOTION_TOLERANCE * scale)
+def _is_identically_zero(geometry: Geometry, d1: float, d2: float, coefficients: list[float]) -> bool:
+    """max |k_j| negligible against (|p| |q|)^2, |.| the sum of the magnitudes of the biquadratics'
+    coefficients at (d1, d2) (in plain Python: 2 x 9 numbers)."""
+    p, q = (_lowered_size(entries, d * d) for entries, d in zip(_biquadratic_entries(geometry), (d1, d2),
+                                                                   strict=True))
+    return max(map(abs, coefficients)) <= SELF_MOTION_TOLERANCE * (p * q) ** 2
+
+
+def _lowered_size(entries: list[float], dsq: float) -> float:
+    return sum(abs(v - dsq) if j in _LENGTH_ENTRIES else abs(v) for j, v in enumerate(entries))
+
+
+@functools.lru_cache(maxsize=64)
+def _biquadratic_entries(geometry: Geometry) -> tuple[list[float], list[float]]:
+    p, q = model.biquadratics(geometry)
+    return p.ravel().tolist(), q.ravel().tolist()
+
+
+@functools.lru_cache(maxsize=16)
+def _alpha_grid(samples: int) -> tuple[Array, Array]:
+    """The alpha samples and, per sample, sin^j cos^(8-j) (alpha/2) for j = 0..8: F = basis @ k.
+
+    Each term is at most 1 in size, so the sum is as accurate as ``bounded_form``'s Horner scheme,
+    and one product instead of its ~40 numpy calls (the graph is drawn every frame)."""
+    alpha = np.linspace(-np.pi, np.pi, samples)
+    s, c = np.sin(alpha / 2), np.cos(alpha / 2)
+    powers = np.arange(9)
+    basis = s[:, None] ** powers * c[:, None] ** powers[::-1]
+    alpha.flags.writeable = basis.flags.writeable = False
+    return alpha, basis
+
+
+@functools.lru_cache(maxsize=16)
+def _t_grid(t_window: tuple[float, float], t_samples: int) -> tuple[Array, Array]:
+    """The t samples and their powers t^0..t^8: P = powers @ k."""
+    t = np.linspace(t_window[0], t_window[1], t_samples)
+    powers = t[:, None] ** np.arange(9)
+    t.flags.writeable = powers.flags.writeable = False
+    return t, powers
+
+
+def _coefficients(geometry: Geometry, d1: float, d2: float) -> Array:
+    """``model.characteristic_coefficients`` for scalar lengths, without its broadcasting."""
+    a, b = d1 * d1, d2 * d2
+    a2, b2 = a * a, b * b
+    lengths = np.array([1.0, b, b2, a, a * b, a * b2, a2, a2 * b, a2 * b2])  # kron((1, a, a^2), (1, b, b^2))
+    return model.characteristic_matrix(geometry) @ lengths
 
 
 def polynomial_roots(coefficients: Array) -> NDArray[np.complex128]:
@@ -169,22 +214,21 @@ def polynomial_graph(geometry: Geometry, d1: float, d2: float, samples: int = 72
     d1, d2 = check_lengths(d1, d2)
     if solution is not None and (solution.geometry, solution.d1, solution.d2) != (geometry, d1, d2):
         raise ValueError("solution is not solve(geometry, d1, d2)")
-    coefficients = model.characteristic_coefficients(geometry, d1, d2)
-    alpha = np.linspace(-np.pi, np.pi, samples)
-    t = np.linspace(t_window[0], t_window[1], t_samples)
-    value = bounded_form(coefficients, alpha)
-    raw = np.polynomial.polynomial.polyval(t, coefficients)
-    scale, raw_scale = float(np.abs(value).max()), float(np.abs(raw).max())
-    zero_graph = _is_identically_zero(geometry, d1, d2, coefficients)
+    coefficients = _coefficients(geometry, d1, d2)
+    alpha, basis = _alpha_grid(samples)
+    t, powers = _t_grid((float(t_window[0]), float(t_window[1])), t_samples)
+    value, raw = basis @ coefficients, powers @ coefficients
+    scale, raw_scale = float(max(value.max(), -value.min())), float(max(raw.max(), -raw.min()))
+    zero_graph = _is_identically_zero(geometry, d1, d2, coefficients.tolist())
     if not zero_graph and scale > 0:
         if solution is not None and solution.status != "self-motion" and _separated(solution.alpha):
             # solve's roots are Eq. (3)'s, polished: all simple, the real ones are the zeros
             real = solution.real & np.isfinite(solution.alpha)
-            zeros = [(float(a), 1) for a in np.sort(solution.alpha[real].real)]
+            zeros = [(a, 1) for a in sorted(solution.alpha[real].real.tolist())]
             singular = [False] * len(zeros)
         elif solution is None and _separated(roots := polynomial_roots(coefficients)):
             real = np.isfinite(roots) & (np.abs(roots.imag) < SEPARATION / 2)
-            zeros = [(float(a), 1) for a in np.sort(roots[real].real)]
+            zeros = [(a, 1) for a in sorted(roots[real].real.tolist())]
             singular = [False] * len(zeros)
         else:
             if solution is not None:  # the roots were not needed above
@@ -200,5 +244,6 @@ def polynomial_graph(geometry: Geometry, d1: float, d2: float, samples: int = 72
         value, raw = np.zeros_like(value), np.zeros_like(raw)
     else:
         value, raw = value / scale, raw / raw_scale
-    return PolynomialGraph(geometry, d1, d2, alpha, value, scale, t, raw, raw_scale, tuple(zeros),
-                           tuple(singular), zero_graph, coefficients)
+    # Copies of the shared grids: a caller may keep or change the graph's arrays.
+    return PolynomialGraph(geometry, d1, d2, alpha.copy(), value, scale, t.copy(), raw, raw_scale,
+                           tuple(zeros), tuple(singular), zero_graph, coefficients)
