@@ -577,6 +577,27 @@ class BatchSolution:
         return self.real.sum(axis=-1)
 
 
+def _outputs(n: int) -> tuple[NDArray[np.generic], ...]:
+    """Uninitialized alpha, beta (n, 8) complex, residual (n, 8), coefficients (n, 9) and
+    self_motion (n,), as views of one buffer.
+
+    Why one buffer: the first write to each fresh page of memory faults (~3 us a 4 KiB page on
+    this VM), and the outputs of 40,000 points are 16 MB, ~4,000 pages: ~10% of the batch. numpy
+    asks the kernel for huge pages for a buffer this large (its ``madvise_hugepage``), which
+    makes that a handful of faults; the arrays apart, three of them below numpy's 4 MiB threshold,
+    did not get them.
+    """
+    shapes = (((n, 8), complex), ((n, 8), complex), ((n, 8), float), ((n, 9), float), ((n,), bool))
+    sizes = [math.prod(shape) * np.dtype(dtype).itemsize for shape, dtype in shapes]
+    buffer = np.empty(sum(sizes), dtype=np.uint8)
+    out: list[NDArray[np.generic]] = []
+    start = 0
+    for (shape, dtype), size in zip(shapes, sizes, strict=True):  # (each start a multiple of 8)
+        out.append(buffer[start : start + size].view(dtype).reshape(shape))
+        start += size
+    return tuple(out)
+
+
 # Batch rows with a solution whose residual stays above this go through ``solve``.
 BATCH_TOLERANCE = 1e-10
 
@@ -600,11 +621,7 @@ def solve_batch(geometry: Geometry, d1s: ArrayLike, d2s: ArrayLike,
             raise GeometryError(name, f"must be finite lengths in (0, {MAX_LEG_LENGTH:g}]",
                                 float(values[bad][0]))
     n = d1s.size
-    alpha = np.empty((n, 8), dtype=complex)
-    beta = np.empty((n, 8), dtype=complex)
-    residual = np.empty((n, 8))
-    coefficients = np.empty((n, 9))
-    self_motion = np.empty(n, dtype=bool)
+    alpha, beta, residual, coefficients, self_motion = _outputs(n)
     chunk = max(int(chunk), 1)
     suspect = np.zeros(n, dtype=bool)
     for start in range(0, n, chunk):
