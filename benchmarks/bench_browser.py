@@ -31,8 +31,10 @@ animation frame callback; frames the page holds back do not count), i.e. that fr
    redraws of p2 per second (target >= 10/s), and the chain input -> message -> frame -> redraw
    that explains the figure. Diagnostic: parts 2 and 3 again with the 3D iframe hidden.
 
-The machine's load average is printed with the figures (other jobs may share the cores); so is
-the CPU used by the server and by the browser's processes during each part.
+The run starts once the machine has been at least 85% idle for 2 s (at most 90 s of waiting):
+right after another benchmark, it would measure that one's aftermath. The machine's load average
+is printed with the figures (other jobs may share the cores); so is the CPU used by the server and
+by the browser's processes during each part.
 """
 
 from __future__ import annotations
@@ -58,7 +60,7 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from tests.harness import CHROMIUM, CHROMIUM_ARGS, free_port, wait_http  # noqa: E402  (as the tests)
+from tests.harness import CHROMIUM, CHROMIUM_ARGS, free_port, wait_http, wait_until_quiet  # noqa: E402
 
 ARTIFACTS = ROOT / "artifacts"
 VIEWPORT = {"width": 1600, "height": 1000}
@@ -787,6 +789,7 @@ async def run(args: argparse.Namespace) -> list[str]:
     if not Path(CHROMIUM).exists():
         raise SystemExit(f"{CHROMIUM} is missing (apt-get install chromium)")
     errors: list[str] = []
+    quiet = wait_until_quiet()
     loads = {"start": load()}
     with server() as (base, process):
         async with async_playwright() as playwright:
@@ -838,7 +841,7 @@ async def run(args: argparse.Namespace) -> list[str]:
                 await context.close()
             finally:
                 await browser.close()
-    r["loads"], r["cpu"], r["errors"] = loads, cpus, errors
+    r["loads"], r["cpu"], r["errors"], r["quiet"] = loads, cpus, errors, quiet
     if args.dump:
         Path(args.dump).write_text(json.dumps({k: v for k, v in r.items() if k != "cpu"}, default=str))
     return table(r)
@@ -921,8 +924,10 @@ def table(r: dict[str, Any]) -> list[str]:
     for name, cpu in r["cpu"].items():
         lines.append(f"  {name:>11}: {cpu.line()}")
     loads = r["loads"]
+    waited, idle = r["quiet"]
     lines.append(f"load average 1/5/15 min: start {loads['start']}; after 1 {loads['1']}; "
-                 f"after 2 {loads['2']}; after 3 {loads['3']}")
+                 f"after 2 {loads['2']}; after 3 {loads['3']}; the run started after {waited:.0f} s of "
+                 f"waiting for a quiet machine ({100 * idle:.0f}% idle)")
     if r["errors"]:
         lines.append(f"page errors / console errors: {len(r['errors'])}, first: {r['errors'][0][:100]}")
     return lines

@@ -33,8 +33,10 @@ In each scenario:
    send, and the peak during the run) minus RSS before they connect, divided by the number of
    students.
 
-Everything runs on this machine: the students compete with the servers for the same cores (their
-own CPU and how late their sends fell behind schedule are printed, see the table's notes).
+The run starts once the machine has been at least 85% idle for 2 s (at most 90 s of waiting), and
+prints a machine-speed figure before and after (``reference_frames``). Everything runs on this
+machine: the students compete with the servers for the same cores (their own CPU and how late
+their sends fell behind schedule are printed, see the table's notes).
 """
 
 from __future__ import annotations
@@ -65,7 +67,7 @@ from websockets.exceptions import ConnectionClosed
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from tests.harness import free_port, nginx_config, wait_http  # noqa: E402  (as the deploy tests)
+from tests.harness import free_port, nginx_config, wait_http, wait_until_quiet  # noqa: E402
 
 NGINX_CONF = ROOT / "deploy" / "nginx.conf"
 UPSLAB = Path(sys.executable).with_name("upslab")
@@ -802,6 +804,8 @@ def main() -> None:
     if args.quick:
         args.students, args.draggers, args.duration, args.idle = 6, 1, 4.0, 20
     args.draggers = max(0, min(args.draggers, args.students))
+    waited, idle = wait_until_quiet()
+    print(f"the run starts after {waited:.0f} s of waiting for a quiet machine ({100 * idle:.0f}% idle)")
     load0 = os.getloadavg()
     speed = [reference_frames()]
     results = [scenario(name, args) for name in ("A", "B") if args.only in (None, name)]

@@ -53,6 +53,27 @@ def run_async(coroutine: Coroutine[Any, Any, T]) -> T:
     return outcome["result"]
 
 
+def _cpu_times() -> tuple[int, int]:
+    """(idle, total) jiffies of the whole machine (/proc/stat; idle includes iowait)."""
+    with open("/proc/stat") as stat:
+        fields = [int(x) for x in stat.readline().split()[1:]]
+    return fields[3] + fields[4], sum(fields[:8])
+
+
+def wait_until_quiet(share: float = 0.85, seconds: float = 2.0, limit: float = 90.0) -> tuple[float, float]:
+    """Wait (at most ``limit`` s) until the machine was at least ``share`` idle over ``seconds``:
+    a run that follows another benchmark (the load test, say) would measure its aftermath, not
+    the page. Returns (seconds waited, idle share of the last window)."""
+    start = time.monotonic()
+    while True:
+        idle0, total0 = _cpu_times()
+        time.sleep(seconds)
+        idle1, total1 = _cpu_times()
+        idle = (idle1 - idle0) / max(1, total1 - total0)
+        if idle >= share or time.monotonic() - start >= limit:
+            return time.monotonic() - start, idle
+
+
 def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as handle:
         handle.bind(("127.0.0.1", 0))
