@@ -449,6 +449,26 @@ def test_the_worker_pool_kills_a_runaway_computation_and_goes_on() -> None:
         pool.close()
 
 
+def _call_waiting(pool: WorkerPool, *call: object) -> tuple[threading.Thread, list[object]]:
+    """``pool._call(*call)`` on a thread of its own, once it waits for a worker: (thread, outcome),
+    the outcome list holding its result or the exception it raised."""
+    outcome: list[object] = []
+
+    def run() -> None:
+        try:
+            outcome.append(pool._call(*call))
+        except BaseException as error:
+            outcome.append(error)
+
+    thread = threading.Thread(target=run)
+    thread.start()
+    deadline = time.monotonic() + 5
+    while not pool._waiting:
+        assert time.monotonic() < deadline, "the call did not wait for a worker"
+        time.sleep(0.01)
+    return thread, outcome
+
+
 def test_a_released_worker_goes_to_the_thread_that_waited_first() -> None:
     # Under load a thread that releases a worker and asks again at once must not take it back
     # from one that waited (it did: frames then waited seconds); and the waiting call is sent to
@@ -458,32 +478,14 @@ def test_a_released_worker_goes_to_the_thread_that_waited_first() -> None:
         pool.start()
         worker, sent = pool._checkout((abs, (0,)))
         assert sent is False
-        results: list[int] = []
-        waiter = threading.Thread(target=lambda: results.append(pool._call(abs, -3)))
-        waiter.start()
-        deadline = time.monotonic() + 5
-        while not pool._waiting:
-            assert time.monotonic() < deadline, "the second call did not wait"
-            time.sleep(0.01)
+        waiter, results = _call_waiting(pool, abs, -3)
         pool._release(worker)
         assert not pool._idle and not pool._waiting  # handed over with its call, not left idle
         waiter.join(5)
         assert results == [3] and pool._call(abs, -4) == 4
         # A thread still waiting when the pool closes is told so.
         worker, _ = pool._checkout((abs, (0,)))
-        failures: list[BaseException] = []
-
-        def wait_for_a_worker() -> None:
-            try:
-                pool._call(abs, -5)
-            except BaseException as error:
-                failures.append(error)
-
-        late = threading.Thread(target=wait_for_a_worker)
-        late.start()
-        while not pool._waiting:
-            assert time.monotonic() < deadline + 5, "the third call did not wait"
-            time.sleep(0.01)
+        late, failures = _call_waiting(pool, abs, -5)
         pool.close()
         late.join(5)
         assert len(failures) == 1 and isinstance(failures[0], BrokenProcessPool)
@@ -499,13 +501,7 @@ def test_a_worker_still_starting_is_handed_over_unsent() -> None:
         pool._ensure_started()
         worker, sent = pool._checkout((abs, (0,)))
         assert sent is False and not worker.ready
-        results: list[int] = []
-        waiter = threading.Thread(target=lambda: results.append(pool._call(abs, -3)))
-        waiter.start()
-        deadline = time.monotonic() + 5
-        while not pool._waiting:
-            assert time.monotonic() < deadline, "the second call did not wait"
-            time.sleep(0.01)
+        waiter, results = _call_waiting(pool, abs, -3)
         pool._release(worker)
         assert not worker.ready  # not waited for by the releasing thread
         waiter.join(10)
