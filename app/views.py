@@ -352,9 +352,5 @@ def points(values: Any, digits: int | None = DIGITS) -> list[list[float]]:
     return (np.round(array, digits) if digits is not None else array).tolist()
 
 
-def _pair(z: complex) -> tuple[float, float]:
-    return (float(np.real(z)), float(np.imag(z)))
-
-
 def _rounded(values: Iterable[float], digits: int = DIGITS) -> list[float]:
     return np.round(np.asarray(values, dtype=float), digits).tolist()

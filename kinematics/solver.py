@@ -582,10 +582,10 @@ def _outputs(n: int) -> tuple[NDArray[np.generic], ...]:
     self_motion (n,), as views of one buffer.
 
     Why one buffer: the first write to each fresh page of memory faults (~3 us a 4 KiB page on
-    this VM), and the outputs of 40,000 points are 16 MB, ~4,000 pages: ~10% of the batch. numpy
-    asks the kernel for huge pages for a buffer this large (its ``madvise_hugepage``), which
-    makes that a handful of faults; the arrays apart, three of them below numpy's 4 MiB threshold,
-    did not get them.
+    this VM). As five arrays (16 MB for 40,000 points) the outputs were handed back to the kernel
+    when freed and faulted in again by the next call: ~2,900 faults, ~8% of the batch. One buffer
+    of that size stays with the allocator between calls (measured: 0 faults a call), and numpy
+    asks for huge pages for it, which leaves few faults for its first use.
     """
     shapes = (((n, 8), complex), ((n, 8), complex), ((n, 8), float), ((n, 9), float), ((n,), bool))
     sizes = [math.prod(shape) * np.dtype(dtype).itemsize for shape, dtype in shapes]
