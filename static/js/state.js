@@ -221,10 +221,9 @@ export class Store {
     for (const entry of order) {
       if (!entry.pending.size || held(entry)) continue;
       // A superseded state yields between two plots (its successor, a pointer move, the 3D view get
-      // in); one that is not draws in one go (fastest to the screen) unless input is waiting.
-      // The newest state yields once, after its first plot: its 3D scene message (flushed right
-      // behind the frame) is taken in then, so the 3D view draws in the animation frame that
-      // paints the plots rather than one later.
+      // in). The newest state yields once, after its first plot (its 3D scene message, flushed
+      // right behind the frame, is taken in then, so the 3D view draws in the animation frame that
+      // paints the plots rather than one later), and otherwise only when input is waiting.
       if (entry.heavy && drew && (superseded || inputPending() || !yielded)) {
         yielded = true;
         await nextTask();
