@@ -84,6 +84,13 @@ def locus_view(geometry: Geometry) -> str:
     return views.singular_view(singular_locus(geometry)).model_dump_json()
 
 
+def geometry_views(geometry: Geometry, d1: float, d2: float) -> tuple[PointViews, str]:
+    """``point_views`` and ``locus_view`` of a geometry new to a student, in one call: a geometry
+    drag then costs one hand-off to a worker process per frame, not two (the point first: a d the
+    engine refuses is refused before the locus is computed)."""
+    return point_views(geometry, d1, d2), locus_view(geometry)
+
+
 class LocusCache:
     """Singular loci (p2) by geometry, shared by all students; computed once per geometry.
 
@@ -96,7 +103,9 @@ class LocusCache:
         self._lock = threading.Lock()
         self._entries: dict[Hashable, Future[str]] = {}
 
-    def get(self, geometry: Geometry) -> str:
+    def get(self, geometry: Geometry, compute: Callable[[Geometry], str] | None = None) -> str:
+        """The locus of ``geometry``: remembered, or computed now by ``compute`` (default: the
+        cache's own function) while others asking for it wait."""
         with self._lock:
             future = self._entries.pop(geometry, None)
             owner = future is None
@@ -107,7 +116,7 @@ class LocusCache:
                 del self._entries[next(iter(self._entries))]
         if owner:
             try:
-                future.set_result(self._compute(geometry))
+                future.set_result((compute or self._compute)(geometry))
             except BaseException as error:
                 future.set_exception(error)
                 if not isinstance(error, ComputationTimeout):  # a timeout is remembered: no retry storm
@@ -122,16 +131,33 @@ class LocusCache:
 
 @dataclass(frozen=True, slots=True)
 class Engine:
-    """What a session calls: the locus cache, a tracker factory and the per-point views."""
+    """What a session calls: the locus cache, a tracker factory and the per-point views (``both``:
+    ``geometry_views``, or None to compute the point and the locus by two calls)."""
 
     locus: LocusCache
     tracker: Callable[[Geometry], Tracker]
     point: Callable[[Geometry, float, float], PointViews]
+    both: Callable[[Geometry, float, float], tuple[PointViews, str]] | None = None
+
+    def point_and_locus(self, geometry: Geometry, d1: float, d2: float) -> tuple[PointViews, str]:
+        """The point views and the locus of a geometry new to the student: one computation of both
+        when the locus is not remembered yet (each frame of a geometry drag), else the point alone."""
+        both, computed = self.both, []
+        if both is None:
+            return self.point(geometry, d1, d2), self.locus.get(geometry)
+
+        def compute(geometry: Geometry) -> str:
+            point, locus = both(geometry, d1, d2)
+            computed.append(point)
+            return locus
+
+        locus = self.locus.get(geometry, compute)
+        return (computed[0] if computed else self.point(geometry, d1, d2)), locus
 
 
 def local_engine(locus_cache_size: int = 64) -> Engine:
     """Everything in the calling thread (tests, benchmarks, a single-core machine)."""
-    return Engine(LocusCache(locus_view, locus_cache_size), Tracker, point_views)
+    return Engine(LocusCache(locus_view, locus_cache_size), Tracker, point_views, geometry_views)
 
 
 def _warm() -> None:
@@ -356,6 +382,9 @@ class WorkerPool:
     def locus(self, geometry: Geometry) -> str:
         return self._call(locus_view, geometry)
 
+    def both(self, geometry: Geometry, d1: float, d2: float) -> tuple[PointViews, str]:
+        return self._call(geometry_views, geometry, d1, d2)
+
     def start(self) -> None:
         """Spawn the workers now and wait until each has started (imports and warm-up: a second)."""
         self._ensure_started()
@@ -387,4 +416,4 @@ class WorkerPool:
 
 
 def pooled_engine(pool: WorkerPool, locus_cache_size: int = 64) -> Engine:
-    return Engine(LocusCache(pool.locus, locus_cache_size), Tracker, pool.point)
+    return Engine(LocusCache(pool.locus, locus_cache_size), Tracker, pool.point, pool.both)

@@ -237,9 +237,11 @@ class Session:
         geometry, (d1, d2) = target.geometry, target.d
         new_geometry = good is None or good.state.geometry != geometry
         if good is None or new_geometry or good.state.d != target.d:
-            point = engine.point(geometry, d1, d2)
+            if new_geometry:
+                point, singular = engine.point_and_locus(geometry, d1, d2)
+            else:
+                point, singular = engine.point(geometry, d1, d2), good.singular
             solution = point.solution
-            singular = engine.locus.get(geometry) if good is None or new_geometry else good.singular
             if self._tracker is None or new_geometry:
                 self._tracker = engine.tracker(geometry)
             solutions = self._track(solution)

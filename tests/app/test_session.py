@@ -281,6 +281,35 @@ def test_locus_cache_computes_once_per_geometry_under_contention() -> None:
     assert len(cache) == 2  # least recently used dropped
 
 
+def test_a_geometry_drag_is_one_computation_per_frame() -> None:
+    """A new geometry: point and locus in one call (one worker hand-off); a geometry seen before:
+    the point alone, the locus remembered; a new d: the point alone."""
+    from app.engine import geometry_views, locus_view, point_views
+
+    calls: list[str] = []
+
+    def point(*args: object) -> object:
+        calls.append("point")
+        return point_views(*args)  # type: ignore[arg-type]
+
+    def both(*args: object) -> object:
+        calls.append("both")
+        return geometry_views(*args)  # type: ignore[arg-type]
+
+    counting = Engine(LocusCache(locus_view, 8), local_engine().tracker, point, both)  # type: ignore[arg-type]
+    session, sent = new_session(counting), Sent()
+    frame(session, sent)
+    moved = GeometryModel(**{**views.geometry_model(DEFAULT).model_dump(), "a2": [0.1, -0.09, 0.03]})
+    session.apply(SetGeometry(geometry=moved))
+    assert frame(session, sent).singular is not None
+    session.apply(SetGeometry(geometry=views.geometry_model(DEFAULT)))
+    back = frame(session, sent)
+    session.apply(SetLengths(d=(0.31, 0.24)))
+    frame(session, sent)
+    assert calls == ["both", "both", "point", "point"]
+    assert back.singular is not None and back.status is not None
+
+
 def test_field_names_follow_the_page() -> None:
     assert protocol.field_name(("d", 0)) == "d1"
     assert protocol.field_name(("body", "geometry", "a2", 1)) == "a2[1]"
