@@ -11,7 +11,8 @@ numbers (they are read as numbers, not only drawn).
 
 from __future__ import annotations
 
-import base64
+import binascii
+import functools
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -297,8 +298,9 @@ def curves_view(curves: ConstraintCurves) -> CurvesView:
 
 def polynomial_view(graph: PolynomialGraph) -> PolynomialView:
     """p7: samples of the bounded form of Eq. (3) (max |value| = 1), its real zeros with multiplicity."""
+    alpha, value = _packed_rows(np.vstack([graph.alpha, graph.value]).astype(float), [])  # one pass
     return PolynomialView.model_construct(
-        alpha=packed(graph.alpha), value=packed(graph.value),
+        alpha=alpha, value=value,
         zeros=[ZeroView(alpha=float(a), multiplicity=int(m)) for a, m in graph.zeros],
         identically_zero=bool(graph.identically_zero))
 
@@ -315,7 +317,7 @@ def trails_view(alpha: NDArray[np.complex128], beta: NDArray[np.complex128]) -> 
 
 _INT16_GAP = -32768
 _INT16_TOP = 32767
-_GAP = np.full((1, 2), np.nan)  # between two polylines in a packed array
+_GAP_COLUMN = np.zeros((2, 1))  # between two polylines in packed_lines' (2, M) layout (see there)
 
 
 def packed(values: Any, dtype: str = "i2") -> Packed:
@@ -323,28 +325,76 @@ def packed(values: Any, dtype: str = "i2") -> Packed:
     (1e-4 for angles in [-pi, pi]), or float32."""
     array = np.asarray(values, dtype=float).ravel()
     if dtype == "f4":
-        return Packed.model_construct(dtype="f4", scale=1.0, data=_base64(array.astype("<f4")))
+        return Packed(dtype="f4", scale=1.0, data=_base64(array.astype("<f4")))
+    return _packed_rows(array[None, :], [])[0]
+
+
+def _packed_rows(rows: NDArray[np.float64], gaps: list[int]) -> list[Packed]:
+    """``packed(row)`` (int16) of each row of ``rows`` (K, M) whose columns ``gaps`` are gaps (they
+    hold 0.0), all rows in one set of numpy calls: on a frame's few thousand numbers numpy's
+    per-call cost, not the arithmetic, is what counts. Element for element the operations of
+    ``_packed_general`` (a zero does not change a max of magnitudes), so the same bytes.
+
+    (Built validated: checking a literal, a float and a str costs less than ``model_construct``.)
+    """
+    top = np.abs(rows).max(axis=1, initial=0.0).tolist()
+    if not all(map(math.isfinite, top)):  # NaN or infinite values among them: gaps too
+        rows = rows.copy()
+        rows[:, gaps] = np.nan
+        return [_packed_general(row) for row in rows]
+    scales = [value / _INT16_TOP if value > 0 else 1.0 for value in top]
+    quantized = np.divide(rows, np.array(scales)[:, None])
+    ints = np.rint(quantized, out=quantized).astype("<i2")
+    if gaps:
+        ints[:, gaps] = _INT16_GAP
+    return [Packed(dtype="i2", scale=scale, data=_base64(row))
+            for scale, row in zip(scales, ints, strict=True)]
+
+
+def _packed_general(array: NDArray[np.float64]) -> Packed:
+    """``packed`` of a 1-D array with values that are not finite (gaps)."""
     finite = np.isfinite(array)
     top = float(np.abs(array[finite]).max()) if finite.any() else 0.0
     scale = top / _INT16_TOP if top > 0 else 1.0
     quantized = np.full(array.shape, _INT16_GAP, dtype="<i2")
     quantized[finite] = np.rint(array[finite] / scale)
-    return Packed.model_construct(dtype="i2", scale=scale, data=_base64(quantized))
+    return Packed(dtype="i2", scale=scale, data=_base64(quantized))
 
 
 def packed_lines(lines: Iterable[Any], dtype: str = "i2") -> PackedLines:
     """Polylines ((M, 2) arrays) joined with a NaN gap between them, packed per coordinate."""
     joined: list[NDArray[np.float64]] = []
+    gaps: list[int] = []  # the gap columns (0.0 until packed)
+    size = 0
     for line in lines:
         if joined:
-            joined.append(_GAP)
-        joined.append(np.asarray(line, dtype=float).reshape(-1, 2))
-    xy = np.concatenate(joined) if joined else np.empty((0, 2))
-    return PackedLines.model_construct(x=packed(xy[:, 0], dtype), y=packed(xy[:, 1], dtype))
+            joined.append(_GAP_COLUMN)
+            gaps.append(size)
+            size += 1
+        joined.append(np.asarray(line, dtype=float).reshape(-1, 2).T)
+        size += joined[-1].shape[1]
+    if not joined:
+        return _no_lines(dtype)
+    # (2, M) in C order, each coordinate contiguous (concatenate would keep the columns' F order)
+    xy = np.concatenate(joined, axis=1, out=np.empty((2, size)))
+    if dtype == "f4":
+        xy[:, gaps] = np.nan
+        return PackedLines(x=packed(xy[0], dtype), y=packed(xy[1], dtype))
+    x, y = _packed_rows(xy, gaps)
+    return PackedLines(x=x, y=y)
+
+
+@functools.cache
+def _no_lines(dtype: str) -> PackedLines:
+    """``packed_lines(())``: most frames have no shared curve; packed once (the models are frozen)."""
+    empty = np.empty(0)
+    return PackedLines(x=packed(empty, dtype), y=packed(empty, dtype))
 
 
 def _base64(array: NDArray[Any]) -> str:
-    return base64.b64encode(array.tobytes()).decode("ascii")
+    """Straight from the array's buffer where it is contiguous (``tobytes`` would copy it first)."""
+    data = array if array.flags.c_contiguous else array.tobytes()
+    return binascii.b2a_base64(data, newline=False).decode("ascii")
 
 
 def points(values: Any, digits: int | None = DIGITS) -> list[list[float]]:

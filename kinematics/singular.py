@@ -258,7 +258,6 @@ def _grid_graph(det: DetField, n: int) -> tuple[Array, NDArray[np.intp], float]:
     extended[-1, :-1], extended[:, -1] = values[0], extended[:, 0]
     scale = float(np.abs(values).max())
     positive = extended > 0
-    after = (np.arange(n) + 1) % n  # the next node, periodically
     # Sign changes on the edges (i, j)-(i+1, j) and (i, j)-(i, j+1), for j resp. i in 0..n.
     alpha_edges = positive[1:] != positive[:-1]
     beta_edges = positive[:, 1:] != positive[:, :-1]
@@ -282,21 +281,29 @@ def _grid_graph(det: DetField, n: int) -> tuple[Array, NDArray[np.intp], float]:
     count = (across_alpha.view(np.int8) + beta_edges[1:].view(np.int8)
              + alpha_edges[:, 1:].view(np.int8) + across_beta.view(np.int8))
 
-    def cell_edges(i: NDArray[np.intp], j: NDArray[np.intp]) -> list[NDArray[np.intp]]:
-        """The crossing ids of the four edges (bottom, right, top, left) of cells (i, j), -1 where
-        an edge has none."""
-        return [ids_alpha[i, j], ids_beta[after[i], j], ids_alpha[i, after[j]], ids_beta[i, j]]
+    flat_alpha, flat_beta = ids_alpha.ravel(), ids_beta.ravel()
+
+    def cell_edges(cells: NDArray[np.intp]) -> list[NDArray[np.intp]]:
+        """The crossing ids of the four edges (bottom, right, top, left) of the cells with flat
+        indices n i + j, -1 where an edge has none. (Flat ``take``s: gathers with two index arrays
+        cost several times more.) Cell (i + 1, j) is n cells on, (i, j + 1) one, periodically."""
+        up = cells + n
+        up[up >= n * n] -= n * n
+        right = cells + 1
+        right[cells % n == n - 1] -= n
+        return [flat_alpha.take(cells), flat_beta.take(up), flat_alpha.take(right), flat_beta.take(cells)]
 
     # A cell crossed twice joins its two crossings: the larger id and the other (the sum of the
     # four is theirs minus 2), in increasing order.
-    e0, e1, e2, e3 = cell_edges(*np.nonzero(count == 2))
+    e0, e1, e2, e3 = cell_edges(np.flatnonzero(count == 2))
     high = np.maximum(np.maximum(e0, e1), np.maximum(e2, e3))
     pairs = [np.stack([e0 + e1 + e2 + e3 + 2 - high, high], axis=-1)]
-    i, j = np.nonzero(count == 4)
-    if len(i):
+    ambiguous = np.flatnonzero(count == 4)
+    if len(ambiguous):
+        i, j = np.divmod(ambiguous, n)
         centre = _saddle_value(det, alpha[i] + h / 2, beta[j] + h / 2, h) > 0
         cut_odd = centre == positive[i, j]  # corners 1 and 3 are cut off
-        e = np.stack(cell_edges(i, j), axis=-1)
+        e = np.stack(cell_edges(ambiguous), axis=-1)
         pairs.append(np.where(cut_odd[:, None], e[:, [0, 1]], e[:, [3, 0]]))
         pairs.append(np.where(cut_odd[:, None], e[:, [2, 3]], e[:, [1, 2]]))
     return vertices, np.vstack(pairs), scale
@@ -488,7 +495,10 @@ def _cycles(pairs: NDArray[np.intp], count: int) -> list[NDArray[np.intp]]:
     if np.bincount(ends, minlength=count).max(initial=2) != 2 or len(ends) != 2 * count:
         raise RuntimeError("marching squares produced a vertex of degree other than two")
     neighbours = others[np.argsort(ends, kind="stable")].reshape(count, 2)
-    first, second = neighbours[:, 0].tolist(), neighbours[:, 1].tolist()
+    first = neighbours[:, 0].tolist()
+    # The neighbour of a vertex other than the one the walk came from is their sum minus that one
+    # (also in a two-vertex cycle, where both neighbours are the same vertex): no branch per step.
+    both = neighbours.sum(axis=1).tolist()
     seen = np.zeros(count, dtype=bool)
     cycles = []
     start = 0
@@ -497,10 +507,7 @@ def _cycles(pairs: NDArray[np.intp], count: int) -> list[NDArray[np.intp]]:
         previous, current = start, first[start]
         while current != start:  # (a two-vertex cycle returns to start through its second edge)
             cycle.append(current)
-            following = first[current]
-            if following == previous:
-                following = second[current]
-            previous, current = current, following
+            previous, current = current, both[current] - previous
         cycles.append(np.array(cycle, dtype=np.intp))
         seen[cycles[-1]] = True
         unseen = np.flatnonzero(~seen[start:])
@@ -805,17 +812,19 @@ def _hidden_pairs(at_p: Array, at_q: Array, at_m: Array, length: Array) -> NDArr
     return candidates[hidden]
 
 
-def _cubic_offset(normal: Array, length: Array, grad_p: Array, grad_q: Array) -> Array:
+def _cubic_offset(normal: Array, length: Array, grads: Array) -> Array:
     """Where the curve crosses the perpendicular bisector of its chord p -> q, as an offset along
     the chord's unit normal: the cubic through p and q with the curve's tangents there gives
     length (m_p - m_q) / 8, m the slope of a tangent against the chord (error ~ length^4, so that
     projection from there takes one Newton step fewer than from the chord's midpoint). 0 where
-    the tangents are too steep for that (beyond a quarter of the length)."""
+    the tangents are too steep for that (beyond a quarter of the length). ``grads``: grad det J
+    at p and at q, shape (2, n, 2) (both ends in one pass of each operation)."""
     # The tangent is perp(grad det J), so its slope against the chord, along (n_b, -n_a), is
     # -(grad . chord) / (grad . normal).
+    grad_a, grad_b = grads[..., 0], grads[..., 1]
+    normal_a, normal_b = normal[:, 0], normal[:, 1]
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        m_p = (grad_p[:, 1] * normal[:, 0] - grad_p[:, 0] * normal[:, 1]) / _dot(grad_p, normal)
-        m_q = (grad_q[:, 1] * normal[:, 0] - grad_q[:, 0] * normal[:, 1]) / _dot(grad_q, normal)
+        m_p, m_q = (grad_b * normal_a - grad_a * normal_b) / (grad_a * normal_a + grad_b * normal_b)
         offset = length * (m_p - m_q) / 8
     return np.where(np.abs(offset) <= 0.25 * length, offset, 0.0)  # (NaN fails the test too)
 
@@ -826,12 +835,11 @@ def _refine(det: DetField, loops: _Loops, samples: Array, scale: float) -> Array
     next to the points inserted in the previous one."""
     images = samples[:, _IMAGE]
     starts, _ = loops.bounds()
-    extent = (np.maximum.reduceat(images, starts) - np.minimum.reduceat(images, starts)).max(axis=1)
-    longest = MAX_CHORD * extent
-    floor = MIN_CHORD * float(np.ptp(images, axis=0).max())
-    active = np.ones(len(loops.points), dtype=bool)
+    highs, lows = np.maximum.reduceat(images, starts), np.minimum.reduceat(images, starts)
+    longest = MAX_CHORD * (highs - lows).max(axis=1)
+    floor = MIN_CHORD * float((highs.max(axis=0) - lows.min(axis=0)).max())  # the extent of all
+    index = np.arange(len(loops.points))
     for _ in range(MAX_ROUNDS):
-        index = active.nonzero()[0]
         if not len(index):
             break
         successor, shift = loops.successors()
@@ -840,8 +848,9 @@ def _refine(det: DetField, loops: _Loops, samples: Array, scale: float) -> Array
         chord = _take(loops.points, following) + _take(shift, index) - p
         length = _norm(chord)
         normal = chord[:, ::-1] * _PERP / np.maximum(length, 1e-300)[:, None]
-        at_p, at_q = _take(samples, index), _take(samples, following)
-        guess = _cubic_offset(normal, length, at_p[:, _GRAD], at_q[:, _GRAD])
+        ends = _take(samples, np.concatenate([index, following])).reshape(2, len(index), -1)
+        at_p, at_q = ends[0], ends[1]
+        guess = _cubic_offset(normal, length, ends[:, :, _GRAD])
         middle, offset, ok, sampled = _project(det, p + chord / 2, normal, scale, length, guess)
         image_p = at_p[:, _IMAGE]
         image_step = at_q[:, _IMAGE] - image_p
@@ -859,9 +868,9 @@ def _refine(det: DetField, loops: _Loops, samples: Array, scale: float) -> Array
         after = index[chosen]
         source, new = loops.insert(after, _take(middle, chosen))  # ``after`` is increasing
         samples = _inserted(samples, _take(sampled, chosen), source)
-        active = np.zeros(len(loops.points), dtype=bool)
-        active[new] = True
-        active[new - 1] = True  # the point before each inserted one starts a new segment too
+        # The segments on either side of each inserted point: from the point before it, and from it.
+        index = np.empty(2 * len(new), dtype=np.intp)
+        index[0::2], index[1::2] = new - 1, new
     return samples
 
 
