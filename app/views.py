@@ -216,12 +216,14 @@ def coincident_groups(solution: ForwardSolution, solutions: Labelled) -> list[tu
     if n < 2:
         return []
     distance = _distance(solutions.alpha, solutions.beta, solutions.alpha, solutions.beta)
+    close = np.triu(distance < NEAR, 1).nonzero()  # the pairs (i < j) closer than NEAR
+    if not len(close[0]):
+        return []  # the usual case: eight distinct solutions
     owner = list(range(n))
-    for i in range(n):
-        for j in range(i + 1, n):
-            if distance[i, j] < NEAR and owner[i] != owner[j]:
-                old, new = owner[j], owner[i]
-                owner = [new if o == old else o for o in owner]
+    for i, j in zip(*(index.tolist() for index in close), strict=True):  # i increasing, as before
+        if owner[i] != owner[j]:
+            old, new = owner[j], owner[i]
+            owner = [new if o == old else o for o in owner]
     # The multiplicity ``solve`` gives the entry nearest to each labelled solution.
     nearest = _distance(solutions.alpha, solutions.beta, solution.alpha, solution.beta).argmin(axis=1)
     solved = solution.multiplicity[nearest] if len(solution.alpha) else np.ones(n, dtype=int)
