@@ -12,6 +12,7 @@ import json
 import logging
 import signal
 import socket
+import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -130,6 +131,7 @@ def serve(host: str | None = None, port: int | None = None) -> None:
     host, port = settings.host, settings.port
     config = log_config(settings.log_level, instance_name(settings))
     logging.config.dictConfig(config)
+    sys.setswitchinterval(settings.gil_switch_seconds)  # process-wide: here, not in create_app
     app = create_app(settings)
     print("upslab lab running; open " + " or ".join(urls(host, port)), flush=True)
     server = _Server(uvicorn.Config(

@@ -38,6 +38,12 @@ class Settings(BaseSettings):
     # frame latency p95 78-98 ms with 2-4 threads, 112-145 ms with 8, same run).
     compute_workers: int = Field(default_factory=lambda data: max(data["compute_processes"] + 1, 2),
                                  ge=1, le=64)
+    # How long a busy thread of the server process may hold the GIL while another waits for it
+    # (``sys.setswitchinterval``; Python's default is 5 ms). A compute thread woken by its worker's
+    # answer waits for the GIL before it hands that worker the next frame, so under load the workers
+    # sat idle behind the event loop: 60 students, 0.5 ms against 5 ms in alternating runs, 6-8%
+    # less CPU per frame and more frames per student (docs/deployment.md).
+    gil_switch_seconds: float = Field(0.0005, gt=0, le=0.1)
     # Singular loci (the heavy part of a geometry change) remembered across students.
     locus_cache_size: int = Field(64, ge=1)
     # Trail samples remembered per session for p4/p5 (restored on reload).

@@ -1,4 +1,4 @@
-"""The upslab command line through a real subprocess."""
+"""The upslab command line: through a real subprocess (and serve's set-up, in-process)."""
 
 import json
 import subprocess
@@ -79,3 +79,27 @@ def test_bad_input_exits_2_with_one_line(args, needle):
     assert len(lines) == 1, out.stderr
     assert needle in lines[0]
     assert out.stdout == ""
+
+
+def test_serve_sets_the_gil_switch_interval(monkeypatch: pytest.MonkeyPatch) -> None:
+    # The server's threads hand the workers their frames sooner with a short switch interval
+    # (app/settings.py); serve applies the setting before uvicorn runs.
+    import sys
+
+    from app import server
+
+    seen: list[float] = []
+
+    def run(self: server._Server) -> None:
+        seen.append(sys.getswitchinterval())
+        self.started = True
+
+    previous = sys.getswitchinterval()
+    monkeypatch.setattr(server._Server, "run", run)
+    monkeypatch.setattr("logging.config.dictConfig", lambda config: None)  # the test run's logging stays
+    monkeypatch.setenv("UPSLAB_GIL_SWITCH_SECONDS", "0.002")
+    try:
+        server.serve(port=0)
+    finally:
+        sys.setswitchinterval(previous)
+    assert seen == [0.002]
