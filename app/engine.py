@@ -26,6 +26,7 @@ from concurrent.futures import TimeoutError as FutureTimeout
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
+from multiprocessing.reduction import ForkingPickler
 from typing import Any, TypeVar
 
 from app import views
@@ -229,12 +230,12 @@ class _Worker:
         self.wait_ready()
         self.connection.send(request)
 
-    def receive(self, budget: float | None) -> tuple[bool, Any]:
-        """``(ok, result or exception)`` of the call sent; ``FutureTimeout`` past ``budget``,
-        ``EOFError``/``OSError`` if the process died."""
+    def receive(self, budget: float | None) -> bytes:
+        """The pickled ``(ok, result or exception)`` of the call sent (unpickled after the release);
+        ``FutureTimeout`` past ``budget``, ``EOFError``/``OSError`` if the process died."""
         if not self.connection.poll(budget):
             raise FutureTimeout
-        return self.connection.recv()
+        return self.connection.recv_bytes()
 
     def stop(self, kill: bool = False) -> None:
         if kill:
@@ -356,7 +357,7 @@ class WorkerPool:
                     raise sent
                 if not sent:
                     worker.send(request)
-                ok, value = worker.receive(self.budget)
+                answer = worker.receive(self.budget)
             except FutureTimeout:
                 log.warning("a computation exceeded its budget of %gs; replacing its worker process",
                             self.budget)
@@ -370,7 +371,8 @@ class WorkerPool:
             except BaseException:  # e.g. arguments that do not pickle: the worker is fine
                 self._release(worker)
                 raise
-            self._release(worker)
+            self._release(worker)  # first: the worker takes the next call while this one unpickles
+            ok, value = ForkingPickler.loads(answer)
             if ok:
                 return value
             raise value
