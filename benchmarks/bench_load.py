@@ -8,7 +8,8 @@ Two scenarios in one run, one table at the end:
 A. one real ``upslab serve --port N`` (a subprocess with its default settings: compute processes,
    3D view on), students connecting to it directly;
 B. Debian's nginx with ``deploy/nginx.conf`` (ports substituted, loopback only, temp files in a
-   temporary folder, as tests/deploy/conftest.py does) in front of two ``upslab serve`` instances;
+   temporary folder, as tests/deploy/conftest.py does) in front of two ``upslab serve`` instances,
+   each with the cores divided between them as worker processes (``shared_host_processes``);
    each student first GETs the page through nginx, which gives it its own route cookie, and opens
    the websocket through nginx with that cookie (sticky: the hash picks its instance).
 
@@ -201,7 +202,7 @@ def single(tmp: Path, compute_processes: int | None) -> Deployment:
     return deployment
 
 
-def behind_nginx(tmp: Path, compute_processes: int | None) -> Deployment:
+def behind_nginx(tmp: Path, compute_processes: int) -> Deployment:
     nginx = shutil.which("nginx") or "/usr/sbin/nginx"
     if not os.access(nginx, os.X_OK):
         raise RuntimeError("nginx is missing (apt-get install -y nginx)")
@@ -225,7 +226,7 @@ def behind_nginx(tmp: Path, compute_processes: int | None) -> Deployment:
         [p.pid for p in instances],
         [proxy.pid],
         [proxy, *instances],
-        describe="nginx + 2 x upslab serve",
+        describe=f"nginx + 2 x serve ({compute_processes} proc.)",
     )
     try:
         for name, process, port in zip("AB", instances, ports, strict=True):
@@ -589,12 +590,21 @@ async def crowd_run(
         result.landed[s.instance] = result.landed.get(s.instance, 0) + 1
 
 
+def shared_host_processes(instances: int) -> int:
+    """Worker processes per instance when ``instances`` share this machine, as docs/deployment.md
+    sizes them: the cores divided among the instances (the app's default, every core in every
+    instance, runs more busy processes than cores: 3.56-3.83 against 2.91-3.44 ms CPU per frame,
+    two instances on two cores, alternating 30 s runs)."""
+    return max(1, (os.cpu_count() or 1) // instances)
+
+
 def scenario(name: str, args: argparse.Namespace) -> Result:
     compression = None if args.no_compression else "deflate"
     with tempfile.TemporaryDirectory(prefix=f"bench-load-{name}-") as folder:
         tmp = Path(folder)
         deployment = (
-            single(tmp, args.compute_processes) if name == "A" else behind_nginx(tmp, args.compute_processes)
+            single(tmp, args.compute_processes) if name == "A"
+            else behind_nginx(tmp, args.compute_processes or shared_host_processes(2))
         )
         result = Result(name, deployment.describe)
         try:
@@ -793,7 +803,8 @@ def main() -> None:
         "--compute-processes",
         type=int,
         default=None,
-        help="UPSLAB_COMPUTE_PROCESSES per instance (default: the app's own default)",
+        help="UPSLAB_COMPUTE_PROCESSES per instance (default: the app's own in A; in B the cores "
+        "divided between the two instances, as docs/deployment.md sizes instances sharing a host)",
     )
     parser.add_argument("--no-compression", action="store_true", help="no permessage-deflate")
     parser.add_argument("--only", choices=("A", "B"), help="run one scenario only")

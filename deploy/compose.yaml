@@ -17,6 +17,9 @@ x-app: &app
   environment: &env
     UPSLAB_HOST: 127.0.0.1
     UPSLAB_LOG_LEVEL: warning
+    # Worker processes per instance: the host's cores divided by the instances (both share it):
+    # 1 for two cores; e.g. `UPSLAB_COMPUTE_PROCESSES=4 docker compose ... up` on eight.
+    UPSLAB_COMPUTE_PROCESSES: ${UPSLAB_COMPUTE_PROCESSES:-1}
     # The page's origin as students type it, when it is not the Host nginx forwards:
     # UPSLAB_ALLOWED_ORIGINS: '["https://course.example.org"]'
 
