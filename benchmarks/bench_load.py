@@ -637,7 +637,7 @@ def triple(values: list[float]) -> str:
 def report(results: list[Result], args: argparse.Namespace, load0: tuple[float, float, float],
            speed: list[tuple[float, float]]) -> None:
     def row(label: str, cells: list[str], target: str = "") -> None:
-        print(f"{label:<38}" + "".join(f"{c:>29}" for c in cells) + f"  {target}")
+        print(f"{label:<38}" + "".join(f"{c:>32}" for c in cells) + f"  {target}")
 
     print()
     print(
