@@ -25,6 +25,11 @@ class GeometryError(ValueError):
         self.rule = rule
         self.value = value
 
+    def __reduce__(self) -> tuple[object, ...]:
+        # Rebuilt from its three parts (the default would pass only the message): it crosses from
+        # the worker processes to the server with its field and rule.
+        return (type(self), (self.field, self.rule, self.value))
+
 
 def _finite(field: str, value: object) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):

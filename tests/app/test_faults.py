@@ -469,6 +469,20 @@ def _call_waiting(pool: WorkerPool, *call: object) -> tuple[threading.Thread, li
     return thread, outcome
 
 
+def test_a_refusal_in_a_worker_reaches_the_caller_with_its_field_and_rule() -> None:
+    from kinematics import GeometryError
+    from kinematics.solver import check_lengths
+
+    pool = WorkerPool(1)
+    try:
+        with pytest.raises(GeometryError, match="finite length") as refused:
+            pool._call(check_lengths, -1.0, 0.2)
+        assert refused.value.field == "d1" and refused.value.value == -1.0
+        assert pool._call(abs, -2) == 2 and pool.recycled == 0  # the worker goes on
+    finally:
+        pool.close()
+
+
 def test_a_released_worker_goes_to_the_thread_that_waited_first() -> None:
     # Under load a thread that releases a worker and asks again at once must not take it back
     # from one that waited (it did: frames then waited seconds); and the waiting call is sent to
