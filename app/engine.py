@@ -85,11 +85,16 @@ def locus_view(geometry: Geometry) -> str:
     return views.singular_view(singular_locus(geometry)).model_dump_json()
 
 
-def geometry_views(geometry: Geometry, d1: float, d2: float) -> tuple[PointViews, str]:
+def geometry_views(geometry: Geometry, d1: float, d2: float) -> tuple[PointViews | GeometryError, str]:
     """``point_views`` and ``locus_view`` of a geometry new to a student, in one call: a geometry
-    drag then costs one hand-off to a worker process per frame, not two (the point first: a d the
-    engine refuses is refused before the locus is computed)."""
-    return point_views(geometry, d1, d2), locus_view(geometry)
+    drag then costs one hand-off to a worker process per frame, not two. A (d1, d2) the engine
+    refuses comes back as its error beside the locus: the locus is the geometry's, shared with the
+    other students waiting for it, and the refusal only this student's."""
+    try:
+        point: PointViews | GeometryError = point_views(geometry, d1, d2)
+    except GeometryError as error:
+        point = error
+    return point, locus_view(geometry)
 
 
 class LocusCache:
@@ -138,7 +143,7 @@ class Engine:
     locus: LocusCache
     tracker: Callable[[Geometry], Tracker]
     point: Callable[[Geometry, float, float], PointViews]
-    both: Callable[[Geometry, float, float], tuple[PointViews, str]] | None = None
+    both: Callable[[Geometry, float, float], tuple[PointViews | GeometryError, str]] | None = None
 
     def point_and_locus(self, geometry: Geometry, d1: float, d2: float) -> tuple[PointViews, str]:
         """The point views and the locus of a geometry new to the student: one computation of both
@@ -153,7 +158,10 @@ class Engine:
             return locus
 
         locus = self.locus.get(geometry, compute)
-        return (computed[0] if computed else self.point(geometry, d1, d2)), locus
+        point = computed[0] if computed else self.point(geometry, d1, d2)
+        if isinstance(point, GeometryError):
+            raise point
+        return point, locus
 
 
 def local_engine(locus_cache_size: int = 64) -> Engine:
@@ -384,7 +392,7 @@ class WorkerPool:
     def locus(self, geometry: Geometry) -> str:
         return self._call(locus_view, geometry)
 
-    def both(self, geometry: Geometry, d1: float, d2: float) -> tuple[PointViews, str]:
+    def both(self, geometry: Geometry, d1: float, d2: float) -> tuple[PointViews | GeometryError, str]:
         return self._call(geometry_views, geometry, d1, d2)
 
     def start(self) -> None:

@@ -310,6 +310,25 @@ def test_a_geometry_drag_is_one_computation_per_frame() -> None:
     assert back.singular is not None and back.status is not None
 
 
+def test_a_point_refused_with_a_new_geometry_leaves_its_locus_to_the_others() -> None:
+    """The combined call's refusal of one student's (d1, d2) is that student's error; the locus it
+    computed is remembered for the geometry (the others waiting for it get it, not the refusal)."""
+    from app.engine import geometry_views, locus_view
+    from kinematics import GeometryError
+
+    def refusing(geometry: object, d1: float, d2: float) -> object:
+        _, locus = geometry_views(geometry, d1, d2)  # type: ignore[arg-type]
+        return GeometryError("d", "is refused here", (d1, d2)), locus
+
+    cache = LocusCache(locus_view, 8)
+    engine = Engine(cache, local_engine().tracker, local_engine().point, refusing)  # type: ignore[arg-type]
+    with pytest.raises(GeometryError, match="refused here"):
+        engine.point_and_locus(DEFAULT, *FIG2)
+    assert len(cache) == 1
+    point, locus = engine.point_and_locus(DEFAULT, 0.31, 0.24)  # remembered: the point alone
+    assert point.solution.d1 == 0.31 and locus == locus_view(DEFAULT)
+
+
 def test_field_names_follow_the_page() -> None:
     assert protocol.field_name(("d", 0)) == "d1"
     assert protocol.field_name(("body", "geometry", "a2", 1)) == "a2[1]"
