@@ -438,7 +438,9 @@ def _segments(pieces: list[_Piece], near: list[tuple[float, float]]) -> _Segment
             centre = (centre - piece.lo) % TWO_PI + piece.lo
             if piece.lo < centre < piece.hi:
                 edges += _thetas(piece, centre)
-            dense += _thetas_around(piece, centre, max(width, 1e-6))
+            around = (centre + max(width, 1e-6) * offset for offset in _NEAR_OFFSETS)
+            dense += [theta for alpha in around if piece.lo < alpha < piece.hi
+                      for theta in _thetas(piece, alpha)]
         if near:
             edges = sorted(set(edges))
         first = len(columns)
@@ -474,20 +476,6 @@ def _with_sin_squared(theta: Array) -> tuple[Array, Array]:
     t = np.tan(0.5 * theta)
     t *= t
     return theta, t / (1.0 + t)
-
-
-def _thetas_around(piece: _Piece, centre: float, width: float) -> list[float]:
-    """``_thetas`` at ``centre + width * offset`` for the _NEAR_OFFSETS inside the piece: the dense
-    first-pass samples around a near-crossing. The same arithmetic as ``_thetas``, inlined: a drag
-    near a crossing asks for a few dozen of them per frame, and the calls cost more than the math."""
-    lo, hi, span = piece.lo, piece.hi, piece.hi - piece.lo
-    out: list[float] = []
-    for offset in _NEAR_OFFSETS:
-        alpha = centre + width * offset
-        if lo < alpha < hi:
-            theta = math.acos(min(max(1 - 2 * (alpha - lo) / span, -1.0), 1.0))
-            out += (theta, TWO_PI - theta) if piece.loop else (theta,)
-    return out
 
 
 def _thetas(piece: _Piece, alpha: float) -> list[float]:
