@@ -403,6 +403,3 @@ def points(values: Any, digits: int | None = DIGITS) -> list[list[float]]:
     array = np.asarray(values, dtype=float).reshape(-1, 2)
     return (np.round(array, digits) if digits is not None else array).tolist()
 
-
-def _rounded(values: Iterable[float], digits: int = DIGITS) -> list[float]:
-    return np.round(np.asarray(values, dtype=float), digits).tolist()

@@ -87,22 +87,6 @@ def det_jacobian(geometry: Geometry, alpha: ArrayLike, beta: ArrayLike) -> NDArr
     return j[..., 0, 0] * j[..., 1, 1] - j[..., 0, 1] * j[..., 1, 0]
 
 
-def pose_points(geometry: Geometry, alpha: float, beta: float) -> dict[str, Array]:
-    """The joint centres of the real pose: origin, mobile-frame origin, A_i, B_i, and R."""
-    ca, sa, cb, sb = np.cos(alpha), np.sin(alpha), np.cos(beta), np.sin(beta)
-    rz = np.array([[cb, -sb, 0.0], [sb, cb, 0.0], [0.0, 0.0, 1.0]])
-    ry = np.array([[ca, 0.0, sa], [0.0, 1.0, 0.0], [-sa, 0.0, ca]])
-    rotation = rz @ ry
-    origin = geometry.r * rotation[:, 2]
-    return {
-        "rotation": rotation,
-        "mobile_origin": origin,
-        "A1": np.array(geometry.a1), "A2": np.array(geometry.a2),
-        "B1": origin + rotation @ np.array(geometry.b1),
-        "B2": origin + rotation @ np.array(geometry.b2),
-    }
-
-
 @lru_cache(maxsize=256)
 def characteristic_matrix(geometry: Geometry) -> Array:
     """C of shape (9, 9): k = C @ kron((1, d1^2, d1^4), (1, d2^2, d2^4)), k ascending (k0..k8)."""
