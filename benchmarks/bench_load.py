@@ -11,7 +11,7 @@ B. Debian's nginx with ``deploy/nginx.conf`` (ports substituted, loopback only, 
    temporary folder, as tests/deploy/conftest.py does) in front of two ``upslab serve`` instances,
    each with the cores divided between them as worker processes (``shared_host_processes``);
    each student first GETs the page through nginx, which gives it its own route cookie, and opens
-   the websocket through nginx with that cookie (sticky: the hash picks its instance).
+   the websocket through nginx with that cookie (sticky: the cookie names its instance).
 
 In each scenario:
 

@@ -6,7 +6,7 @@
 # The three containers share one network namespace (app1's), so nginx reaches the instances on
 # 127.0.0.1:8001 and 127.0.0.1:8002 exactly as in nginx.conf and as tests/deploy/test_nginx.py runs
 # them; the instances and their loopback 3D-view servers are never published, only nginx's 8080.
-# More instances: add app3 (UPSLAB_PORT 8003) and a `server 127.0.0.1:8003` line in nginx.conf.
+# More instances: add app3 (UPSLAB_PORT 8003) and 127.0.0.1:8003 in nginx.conf (see its comments).
 # Not run here (no Docker engine on the development machines); the same topology is tested with
 # real processes by tests/deploy/test_nginx.py.
 

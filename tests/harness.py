@@ -114,11 +114,11 @@ def nginx_config(template: str, ports: list[int], listen: int, tmp: Path,
                  access_log: Path | None = None, workers: int | None = None) -> str:
     """``deploy/nginx.conf`` with our upstream ports, listening on loopback only, temp files under
     ``tmp``; ``access_log`` None: off; ``workers``: instead of ``auto``."""
-    servers = re.findall(r"^\s*server 127\.0\.0\.1:\d+", template, flags=re.M)
-    assert len(servers) == len(ports), "deploy/nginx.conf should list one upstream per instance"
-    text = template
-    for old, port in zip(servers, ports, strict=True):
-        text = text.replace(old, re.sub(r":\d+$", f":{port}", old), 1)
+    # Every instance address of the template (upstream servers and route maps), in order of appearance.
+    template_ports = list(dict.fromkeys(re.findall(r"127\.0\.0\.1:(\d+)", template)))
+    assert len(template_ports) == len(ports), "deploy/nginx.conf should name one address per instance"
+    ours = dict(zip(template_ports, map(str, ports), strict=True))
+    text = re.sub(r"127\.0\.0\.1:(\d+)", lambda m: f"127.0.0.1:{ours[m.group(1)]}", template)
     text, listens = re.subn(r"^(\s*)listen \d+;", rf"\g<1>listen 127.0.0.1:{listen};", text, flags=re.M)
     assert listens == 1, "deploy/nginx.conf should have one `listen PORT;`"
     temp = "".join(f"    {kind}_temp_path {tmp / kind};\n"

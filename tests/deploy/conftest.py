@@ -133,7 +133,7 @@ def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Cluster]:
 
 
 class Student:
-    """One student's cookie jar; `route` fixes which instance the hash picks."""
+    """One student's cookie jar; `route` (a route cookie) fixes the instance nginx picks."""
 
     def __init__(self, cluster: Cluster, route: str | None = None) -> None:
         self.cluster = cluster
@@ -145,7 +145,15 @@ class Student:
 
     @property
     def cookie(self) -> str:
-        return "; ".join(f"{k}={v}" for k, v in self.http.cookies.items())
+        """The Cookie header a browser sends: the cookie with the longest path first."""
+        jar = sorted(self.http.cookies.jar, key=lambda cookie: -len(cookie.path))
+        return "; ".join(f"{cookie.name}={cookie.value}" for cookie in jar)
+
+    @property
+    def route(self) -> str | None:
+        """The route cookie nginx sent last (Path=/upslab/), if any."""
+        sent = [c.value for c in self.http.cookies.jar if c.name == "upslab_route" and c.path == "/upslab/"]
+        return sent[-1] if sent else None
 
     def get(self, path: str = "") -> httpx.Response:
         return self.http.get(path)
@@ -195,11 +203,10 @@ class Student:
         self.http.close()
 
 
-def route_for(cluster: Cluster, name: str, start: int = 0) -> str:
-    """A route cookie value that nginx's hash sends to instance ``name``."""
-    for n in range(start, start + 200):
-        route = f"student-{n:04d}"
+def route_for(cluster: Cluster, name: str) -> str:
+    """The route cookie value that sends a student to instance ``name`` (deploy/nginx.conf's maps)."""
+    for route in ("1", "2"):
         with httpx.Client(base_url=cluster.url, cookies={"upslab_route": route}, trust_env=False) as http:
             if http.get("healthz").headers.get("x-upslab-instance") == name:
                 return route
-    raise AssertionError(f"no route cookie among 200 lands on instance {name}")
+    raise AssertionError(f"no route cookie lands on instance {name}")

@@ -66,18 +66,24 @@ def test_a_new_student_gets_a_route_cookie_and_stays_on_one_instance(cluster: Cl
         student.close()
 
 
-def test_students_with_different_cookies_spread_over_both_instances(cluster: Cluster) -> None:
-    landed = Counter()
-    for _ in range(24):
-        student = Student(cluster, route=secrets.token_hex(8))
-        try:
-            name = student.where()
-            assert student.where() == name  # and again: the hash is stable
-            landed[name] += 1
-        finally:
+def test_new_students_are_balanced_over_both_instances_and_stay(cluster: Cluster) -> None:
+    """Placement is by fewest open connections (the students' websockets stay open): 24 students
+    arriving one after the other split evenly, each kept on its instance by the route cookie its
+    first answer gave; a cookie naming no instance counts as none."""
+    students = [Student(cluster, route=secrets.token_hex(8) if k % 2 else None) for k in range(24)]
+    try:
+        landed = Counter()
+        for student in students:
+            home = student.get("").headers["x-upslab-instance"]  # the page first, as a browser does
+            assert student.route == route_for(cluster, home)
+            assert student.open() == home  # its websocket stays open, as in class
+            assert student.where() == home and student.get("static/js/main.js").headers[
+                "x-upslab-instance"] == home
+            landed[home] += 1
+        assert landed == {"A": 12, "B": 12}, landed
+    finally:
+        for student in students:
             student.close()
-    assert set(landed) == {"A", "B"}, landed
-    assert min(landed.values()) >= 3, landed
 
 
 def test_the_page_works_under_the_sub_path(cluster: Cluster) -> None:
@@ -120,7 +126,7 @@ def test_killing_one_instance_moves_only_its_students_who_get_their_state_back(
     cluster = Cluster(tmp_path)
     students: list[Student] = []
     try:
-        routes = {name: [route_for(cluster, name, start) for start in (0, 300, 600)] for name in ("A", "B")}
+        routes = {name: [route_for(cluster, name)] * 3 for name in ("A", "B")}
         placed: dict[str, list[Student]] = {"A": [], "B": []}
         states: dict[int, dict] = {}
         for name, names in routes.items():
