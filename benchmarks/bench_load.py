@@ -602,10 +602,8 @@ def scenario(name: str, args: argparse.Namespace) -> Result:
     compression = None if args.no_compression else "deflate"
     with tempfile.TemporaryDirectory(prefix=f"bench-load-{name}-") as folder:
         tmp = Path(folder)
-        deployment = (
-            single(tmp, args.compute_processes) if name == "A"
-            else behind_nginx(tmp, args.compute_processes or shared_host_processes(2))
-        )
+        shared = shared_host_processes(2) if args.compute_processes is None else args.compute_processes
+        deployment = single(tmp, args.compute_processes) if name == "A" else behind_nginx(tmp, shared)
         result = Result(name, deployment.describe)
         try:
             print(f"[{name}] {deployment.describe}: warming up", flush=True)
