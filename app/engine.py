@@ -425,5 +425,9 @@ class WorkerPool:
             worker.stop()
 
 
-def pooled_engine(pool: WorkerPool, locus_cache_size: int = 64) -> Engine:
-    return Engine(LocusCache(pool.locus, locus_cache_size), Tracker, pool.point, pool.both)
+def pooled_engine(pool: WorkerPool, locus_cache_size: int = 64, points_in_process: bool = False) -> Engine:
+    """Kinematics in ``pool``; with ``points_in_process``, only what a new geometry needs (its
+    singular locus, with the point) goes there, and the point views of a geometry the student
+    already has are computed on the calling thread (``Settings.points_in_process``)."""
+    point = point_views if points_in_process else pool.point
+    return Engine(LocusCache(pool.locus, locus_cache_size), Tracker, point, pool.both)

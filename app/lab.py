@@ -44,8 +44,8 @@ class Lab:
         self.budget = settings.compute_budget_seconds
         self.pool = WorkerPool(processes, self.budget) if processes else None
         if engine is None:
-            engine = (pooled_engine(self.pool, settings.locus_cache_size) if self.pool is not None
-                      else local_engine(settings.locus_cache_size))
+            engine = (pooled_engine(self.pool, settings.locus_cache_size, settings.points_in_process)
+                      if self.pool is not None else local_engine(settings.locus_cache_size))
         self.engine = engine
         self.registry = SessionRegistry(self.engine, ttl=settings.session_ttl_seconds,
                                         max_sessions=settings.max_sessions,

@@ -38,6 +38,12 @@ class Settings(BaseSettings):
     # frame latency p95 78-98 ms with 2-4 threads, 112-145 ms with 8, same run).
     compute_workers: int = Field(default_factory=lambda data: max(data["compute_processes"] + 1, 2),
                                  ge=1, le=64)
+    # Compute the point views of a (d1, d2) move (solve, curves, polynomial: about 1 ms) on the
+    # compute threads, and send only new geometries (their singular curves) to the worker processes.
+    # For instances sharing a host (one worker process each): handing every frame to a process costs
+    # more than the point views themselves there (docs/deployment.md). A point over its budget is
+    # then answered with the budget error but finishes in the background, as REST answers do.
+    points_in_process: bool = False
     # How long a busy thread of the server process may hold the GIL while another waits for it
     # (``sys.setswitchinterval``; Python's default is 5 ms). A compute thread woken by its worker's
     # answer waits for the GIL before it hands that worker the next frame, so under load the workers

@@ -9,7 +9,8 @@ A. one real ``upslab serve --port N`` (a subprocess with its default settings: c
    3D view on), students connecting to it directly;
 B. Debian's nginx with ``deploy/nginx.conf`` (ports substituted, loopback only, temp files in a
    temporary folder, as tests/deploy/conftest.py does) in front of two ``upslab serve`` instances,
-   each with the cores divided between them as worker processes (``shared_host_processes``);
+   each with the cores divided between them as worker processes (``shared_host_processes``) and,
+   with one worker process each, ``UPSLAB_POINTS_IN_PROCESS`` (as docs/deployment.md sizes them);
    each student first GETs the page through nginx, which gives it its own route cookie, and opens
    the websocket through nginx with that cookie (sticky: the cookie names its instance).
 
@@ -154,11 +155,14 @@ def stop(process: subprocess.Popen[bytes], sig: int = signal.SIGTERM) -> None:
             process.wait(10)
 
 
-def start_instance(name: str, port: int, tmp: Path, compute_processes: int | None) -> subprocess.Popen[bytes]:
+def start_instance(name: str, port: int, tmp: Path, compute_processes: int | None,
+                   points_in_process: bool = False) -> subprocess.Popen[bytes]:
     env = {**os.environ, "UPSLAB_INSTANCE_ID": name, "UPSLAB_LOG_LEVEL": "warning", "PYTHONUNBUFFERED": "1"}
     env.pop("UPSLAB_PORT", None)
     if compute_processes is not None:
         env["UPSLAB_COMPUTE_PROCESSES"] = str(compute_processes)
+    if points_in_process:
+        env.setdefault("UPSLAB_POINTS_IN_PROCESS", "true")
     log = tmp / f"instance-{name}.log"
     with log.open("wb") as out:
         return subprocess.Popen(
@@ -207,7 +211,10 @@ def behind_nginx(tmp: Path, compute_processes: int) -> Deployment:
     if not os.access(nginx, os.X_OK):
         raise RuntimeError("nginx is missing (apt-get install -y nginx)")
     ports = [free_port(), free_port()]
-    instances = [start_instance(n, p, tmp, compute_processes) for n, p in zip("AB", ports, strict=True)]
+    # One worker process each: moves in the instance's own process (docs/deployment.md).
+    local = compute_processes == 1
+    instances = [start_instance(name, port, tmp, compute_processes, local)
+                 for name, port in zip("AB", ports, strict=True)]
     listen = free_port()
     conf = tmp / "nginx.conf"
     conf.write_text(nginx_config(NGINX_CONF.read_text(), ports, listen, tmp))
@@ -226,7 +233,7 @@ def behind_nginx(tmp: Path, compute_processes: int) -> Deployment:
         [p.pid for p in instances],
         [proxy.pid],
         [proxy, *instances],
-        describe=f"nginx + 2 x serve ({compute_processes} proc.)",
+        describe=f"nginx + 2 x serve ({compute_processes} proc.{', pts local' if local else ''})",
     )
     try:
         for name, process, port in zip("AB", instances, ports, strict=True):

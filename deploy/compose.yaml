@@ -20,6 +20,9 @@ x-app: &app
     # Worker processes per instance: the host's cores divided by the instances (both share it):
     # 1 for two cores; e.g. `UPSLAB_COMPUTE_PROCESSES=4 docker compose ... up` on eight.
     UPSLAB_COMPUTE_PROCESSES: ${UPSLAB_COMPUTE_PROCESSES:-1}
+    # With one worker process each: moves computed in the instance itself, new geometries in the
+    # worker (docs/deployment.md, "Instances sharing a host"); false with several workers each.
+    UPSLAB_POINTS_IN_PROCESS: ${UPSLAB_POINTS_IN_PROCESS:-true}
     # The page's origin as students type it, when it is not the Host nginx forwards:
     # UPSLAB_ALLOWED_ORIGINS: '["https://course.example.org"]'
 

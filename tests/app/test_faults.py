@@ -25,7 +25,15 @@ import pytest
 import websockets
 
 from app import engine as engine_module
-from app.engine import ComputationTimeout, Engine, LocusCache, WorkerPool, locus_view, point_views
+from app.engine import (
+    ComputationTimeout,
+    Engine,
+    LocusCache,
+    WorkerPool,
+    locus_view,
+    point_views,
+    pooled_engine,
+)
 from app.lab import Lab
 from app.main import create_app
 from app.session import Session
@@ -533,6 +541,48 @@ def test_worker_processes_run_one_blas_thread_each() -> None:
         assert len(pool._call(os.listdir, "/proc/self/task")) == 2
     finally:
         pool.close()
+
+
+def test_points_in_process_send_only_new_geometries_to_the_workers(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Instances sharing a host: a (d1, d2) move of a geometry the student has is computed on the
+    calling thread; a new geometry (its singular curves) still goes to a worker process."""
+    pool = WorkerPool(1)
+    calls: list[str] = []
+    real_call = pool._call
+
+    def counted(function: Any, *args: Any) -> Any:
+        calls.append(function.__name__)
+        return real_call(function, *args)
+
+    monkeypatch.setattr(pool, "_call", counted)
+    try:
+        engine = pooled_engine(pool, 8, points_in_process=True)
+        geometry = preset("paper-default")
+        point, locus = engine.point_and_locus(geometry, 0.314, 0.242)
+        assert calls == ["geometry_views"] and point.solution.real.sum() == 4
+        moved = engine.point(geometry, 0.315, 0.243)
+        assert calls == ["geometry_views"]  # no worker call for the move
+        assert moved.curves == point_views(geometry, 0.315, 0.243).curves
+        assert engine.locus.get(geometry) == locus
+        # The default: every frame's kinematics in a worker.
+        assert pooled_engine(pool, 8).point(geometry, 0.316, 0.244).solution.d1 == 0.316
+        assert calls == ["geometry_views", "point_views"]
+    finally:
+        pool.close()
+
+
+def test_the_setting_points_in_process_reaches_the_engine() -> None:
+    local, pooled = (Lab(Settings(compute_processes=1, points_in_process=flag, viser=False))
+                     for flag in (True, False))
+    try:
+        assert local.pool is not None and pooled.pool is not None
+        assert local.engine.point is point_views
+        assert pooled.engine.point == pooled.pool.point  # the default: the worker process
+        assert local.engine.both == local.pool.both  # new geometries: the worker process either way
+    finally:
+        for lab in (local, pooled):
+            if lab.pool is not None:
+                lab.pool.close()
 
 
 def test_compute_threads_default_to_one_more_than_the_processes(monkeypatch: pytest.MonkeyPatch) -> None:
