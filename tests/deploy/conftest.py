@@ -44,8 +44,9 @@ def nginx_binary() -> str:
 class Instance:
     def __init__(self, name: str, port: int, log: Path) -> None:
         self.name, self.port, self.log = name, port, log
+        # As deploy/compose.yaml sizes two instances sharing a host.
         env = {**os.environ, "UPSLAB_INSTANCE_ID": name, "UPSLAB_COMPUTE_PROCESSES": "1",
-               "UPSLAB_LOG_LEVEL": "warning", "PYTHONUNBUFFERED": "1"}
+               "UPSLAB_POINTS_IN_PROCESS": "true", "UPSLAB_LOG_LEVEL": "warning", "PYTHONUNBUFFERED": "1"}
         env.pop("UPSLAB_PORT", None)
         with log.open("wb") as out:
             command = [str(UPSLAB), "serve", "--host", "127.0.0.1", "--port", str(port)]
