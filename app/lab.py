@@ -24,8 +24,8 @@ T = TypeVar("T")
 
 #: While a student drags, the 3D view gets a new pose at most this often (seconds between scene
 #: updates; a new geometry rebuilds meshes, which costs the server and the page). How often the
-#: page draws the 3D view during a drag is the page's choice: without a GPU each 3D frame blocks
-#: the main thread the plots draw on (static/js/state.js, app/viser_bridge.py's lean frames).
+#: page draws the 3D view during a drag is the page's choice: without a GPU each 3D frame costs
+#: CPU time the plots lack (static/js/state.js, app/viser_bridge.py's lean frames).
 SCENE_INTERVAL = 0.125
 
 

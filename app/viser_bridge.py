@@ -71,11 +71,21 @@ CONTENT_SECURITY_POLICY = "; ".join((
     "form-action 'none'",
     "frame-ancestors 'self'",
 ))
+# The 3D view in a process of its own: Chromium (137+) gives a document with this policy an agent
+# cluster, hence a renderer process, of its own, though the page that frames it has the same origin.
+# viser's scripts, its WebGL frames and (software compositing) their readbacks then run beside the
+# page's main thread, which draws the plots, instead of on it: in a trace of d1 updates on two
+# cores the page's thread no longer waits 10-20 ms per update for 3D readbacks, and the pose is
+# on screen ~26 ms after the input instead of with the plots (benchmarks/bench_browser.py). Same
+# origin still: the session's cookie (a load balancer's route) and the Origin check hold. The page
+# and this one talk by postMessage only. Browsers without the policy ignore it and keep the frame
+# in the page's process.
+DOCUMENT_ISOLATION_POLICY = "isolate-and-credentialless"
 # viser's client has no switch for multisample antialiasing, which costs about half of every frame
 # on a software renderer (SwiftShader, llvmpipe: no GPU, e.g. classroom VMs). The page asks for it
 # off with ``?antialias=off`` (static/js/panels/viewer.js decides when); this script, run before
-# viser's own, honours it. Every 3D frame there is also read back on the page's main thread, so
-# it delays the plots.
+# viser's own, honours it. Every 3D frame is also read back by the compositor (software
+# compositing), on a thread of the view's process, or of the page's where it shares one.
 ANTIALIAS_SHIM = b"""<script>(() => {
   if (new URLSearchParams(location.search).get("antialias") !== "off") return;
   const getContext = HTMLCanvasElement.prototype.getContext;
@@ -85,31 +95,32 @@ ANTIALIAS_SHIM = b"""<script>(() => {
   };
 })();</script>"""
 # viser renders every frame for a quarter of a second after each change (its "settle window", for
-# asynchronous tails such as React commits). On a software renderer each of those frames blocks the
-# page's main thread while the frame is drawn and read back (10-15 ms, more on a busy machine), so
-# one pose update cost some 15 frames, all but two identical. With ``?frames=lean``
-# (static/js/panels/viewer.js decides when) this script lets through at once the two frames after
-# each scene message (the poses, then what React commits: scales, colours, new meshes) and every
-# frame while the student orbits the view, and spaces the others (the settle window's tail, the
-# heartbeat) LEAN_GAP_MS apart. The page (static/js/state.js) steers it through
-# ``window.upslabFrames``: ``stream()`` while a drag streams states (scene frames at most every
-# STREAM_GAP_MS: the plots come first), ``settle()`` for a final state (its scene frame at once:
-# drawn in the animation frame that draws its plots, after them, so both are painted together).
+# asynchronous tails such as React commits). On a software renderer each of those frames costs the
+# CPU 5-10 ms (drawn by SwiftShader, read back by the compositor), so one pose update cost some 15
+# frames, all but one or two identical. With ``?frames=lean`` (static/js/panels/viewer.js decides
+# when) this script lets through at once the frames a scene message needs: one for a batch of poses
+# alone (viser applies positions and orientations in its frame loop, so the first frame shows them),
+# two for anything else (the second draws what React commits after the first: scales, colours, new
+# meshes); every frame while the student orbits the view; and spaces the others (the settle
+# window's tail, the heartbeat) LEAN_GAP_MS apart. The page steers it by messages (the frame may
+# be in another process): ``stream`` while a drag streams states (scene frames at most every
+# STREAM_GAP_MS: the plots come first), ``settle`` for a final state (its scene frame at once).
 FRAMES_SHIM = b"""<script>(() => {
   if (new URLSearchParams(location.search).get("frames") !== "lean") return;
-  const FRESH_FRAMES = 2, LEAN_GAP_MS = 250, STREAM_GAP_MS = 250, STREAM_MS = 300;
-  const INTERACTION_MS = 400;
+  const LEAN_GAP_MS = 250, STREAM_GAP_MS = 250, STREAM_MS = 300, INTERACTION_MS = 400;
+  const POSES = new Set(["SetPositionMessage", "SetOrientationMessage"]);
   const raf = window.requestAnimationFrame.bind(window);
   const caf = window.cancelAnimationFrame.bind(window);
   const now = () => performance.now();
-  let fresh = FRESH_FRAMES; // frames still owed to the newest scene message
+  let owed = 2; // frames still owed to the scene messages (the first scene: two)
+  let unseen = true; // a scene message no frame has drawn yet
   let interactiveUntil = 0, streamUntil = 0;
   let lastFrame = -Infinity, lastStamp = null, nextId = 1;
   const pending = new Map(); // our id -> {raf} (asked for) | {fire, timer} (waiting)
-  // The WebGL contexts, to flush after each frame's callbacks: the page's compositor reads each 3D
-  // frame back (software compositing) at its commit, and until then the GPU process has seen only
-  // part of the frame's commands. Flushed at once, the software renderer draws the frame while the
-  // main thread lays out and paints the page, and the readback waits less.
+  // The WebGL contexts, to flush after each frame's callbacks: the compositor reads each 3D frame
+  // back (software compositing) at its commit, and until then the GPU process has seen only part
+  // of the frame's commands. Flushed at once, the software renderer draws the frame while the
+  // main thread lays out and paints, and the readback waits less.
   const contexts = [];
   const getContext = HTMLCanvasElement.prototype.getContext;
   HTMLCanvasElement.prototype.getContext = function (type, attributes) {
@@ -120,7 +131,12 @@ FRAMES_SHIM = b"""<script>(() => {
   };
   const run = (id, callback) => (stamp) => {
     pending.delete(id);
-    if (stamp !== lastStamp) { lastStamp = stamp; lastFrame = now(); fresh = Math.max(0, fresh - 1); }
+    if (stamp !== lastStamp) {
+      lastStamp = stamp;
+      lastFrame = now();
+      owed = Math.max(0, owed - 1);
+      unseen = false;
+    }
     try {
       callback(stamp);
     } finally {
@@ -131,7 +147,7 @@ FRAMES_SHIM = b"""<script>(() => {
   const due = () => {
     const t = now();
     if (t < interactiveUntil) return t; // the student orbits the view
-    if (fresh) return t < streamUntil && fresh === FRESH_FRAMES ? lastFrame + STREAM_GAP_MS : t;
+    if (owed) return t < streamUntil && unseen ? lastFrame + STREAM_GAP_MS : t;
     return lastFrame + LEAN_GAP_MS;
   };
   const plan = (entry) => {
@@ -158,7 +174,13 @@ FRAMES_SHIM = b"""<script>(() => {
   // The render loop asks for a frame once and waits: frames waiting are planned again.
   const replan = () => { for (const entry of pending.values()) if (!entry.raf) plan(entry); };
   const settle = () => { streamUntil = 0; replan(); };
-  window.upslabFrames = { stream() { streamUntil = now() + STREAM_MS; }, settle };
+  // The page steers by messages (the frame is isolated in its own process: DOCUMENT_ISOLATION_POLICY).
+  window.addEventListener("message", (event) => {
+    if (event.source !== window.parent) return;
+    const command = event.data?.upslabFrames;
+    if (command === "stream") streamUntil = now() + STREAM_MS;
+    else if (command === "settle") settle();
+  });
   const interact = () => { interactiveUntil = now() + INTERACTION_MS; replan(); };
   for (const type of ["pointerdown", "pointermove", "wheel", "keydown", "touchstart", "touchmove"]) {
     window.addEventListener(type, (event) => {
@@ -171,7 +193,13 @@ FRAMES_SHIM = b"""<script>(() => {
   window.Worker = class extends Base {
     constructor(...args) {
       super(...args);
-      this.addEventListener("message", () => { fresh = FRESH_FRAMES; replan(); });
+      this.addEventListener("message", (event) => {
+        const batch = event.data?.type === "message_batch" ? event.data.messages : null;
+        const posesOnly = Array.isArray(batch) && batch.every((message) => POSES.has(message?.type));
+        owed = Math.max(owed, posesOnly ? 1 : 2);
+        unseen = true;
+        replan();
+      });
     }
   };
 })();</script>"""
@@ -233,8 +261,8 @@ class ViserBridge:
         # Hiding the button is cosmetic: any client could still send the request that opens a
         # public tunnel to share.viser.studio. Without a handler the request is ignored.
         server._websock_server.unregister_handler(viser_messages.ShareUrlRequest)
-        # Lighting that is cheap in software WebGL (no GPU: every 3D frame is drawn on the CPU and
-        # the page's main thread waits for it): no environment map (image-based lighting samples
+        # Lighting that is cheap in software WebGL (no GPU: every 3D frame is drawn on the CPU, which
+        # the plots share): no environment map (image-based lighting samples
         # it per pixel; without it a frame took 6 ms instead of 9.5 on SwiftShader) and no
         # shadows (the mechanism floats, no ground; viser's default light renders three shadow
         # cascades). A sky/ground hemisphere light and one key light from the camera's side keep
@@ -388,6 +416,7 @@ class ViserBridge:
             "ETag": self._etag,
             "Cache-Control": "no-cache",
             "Content-Security-Policy": CONTENT_SECURITY_POLICY,
+            "Document-Isolation-Policy": DOCUMENT_ISOLATION_POLICY,
             "X-Content-Type-Options": "nosniff",
             "Referrer-Policy": "no-referrer",
         }

@@ -3,16 +3,18 @@
     python benchmarks/bench_browser.py [--updates 100] [--drag-seconds 3] [--slider-seconds 5]
                                        [--no-3d-check] [--dump FILE] [--quick]
 
-The real app (``app.main:create_app``) runs under uvicorn on a free loopback port (3D view on) and
+The real app (``upslab serve``: what students get) runs on a free loopback port (3D view on) and
 Debian's Chromium (headless, software WebGL, the launch flags of tests/browser/conftest.py) opens
 it through Playwright. The page is instrumented from outside (nothing in static/js is changed):
 ``Plotly.react``, ``upslab.store._render``, ``upslab.connection._receive`` / ``_write`` are
 wrapped to timestamp each step with ``performance.timeOrigin + performance.now()``; the viser
-iframe (same origin) gets an init script that timestamps each message its websocket worker
-passes to the page. "On screen" is the first animation frame after the drawing finished: for
-the plots, the rAF after ``store._render``'s panels (Plotly's promises) settled; for the 3D view,
-the rAF in the iframe after the first frame viser drew after the scene message (its render loop's
-animation frame callback; frames the page holds back do not count), i.e. that frame was painted.
+iframe gets an init script that timestamps each message its websocket worker passes to the page
+and posts the records to the lab page (the iframe runs in a process of its own; that clock is
+one clock across the browser's processes). "On screen" is the first animation frame after the
+drawing finished: for the plots, the rAF after ``store._render``'s panels (Plotly's promises)
+settled; for the 3D view, the rAF in the iframe after the first frame viser drew after the scene
+message (its render loop's animation frame callback; frames the page holds back do not count),
+i.e. that frame was painted.
 
 0. The server alone: set_lengths / set_geometry -> frame over a raw websocket (no browser).
 1. d1 slider -> all five plots (p2, p4, p5, p7, p8) redrawn and the 3D pose updated, one update
@@ -78,22 +80,42 @@ CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
 # delivers (viser runs the socket in a Worker) and the second animation frame after it.
 INIT_JS = r"""
 (() => {
-  if (!location.pathname.startsWith('/viser/')) return;
   const now = () => performance.timeOrigin + performance.now();
+  if (!location.pathname.startsWith('/viser/')) {
+    // The lab page: a mirror of the 3D view's log. The viser iframe is sandboxed (its own origin
+    // and process), so its records come over postMessage, timestamped there (timeOrigin + now is
+    // one clock across the browser's processes).
+    if (window.parent !== window) return;
+    const log = window.__viserlog = { messages: [] };
+    const byId = new Map();
+    window.addEventListener('message', (event) => {
+      const m = event.data && event.data.__viserbench;
+      if (!m) return;
+      if (m.kind === 'message') {
+        const rec = { t: m.t, drawn: null, screen: null };
+        byId.set(m.id, rec);
+        log.messages.push(rec);
+      }
+      else if (byId.has(m.id)) byId.get(m.id)[m.kind] = m.t;
+      if (window.__benchNotify) window.__benchNotify();
+    });
+    return;
+  }
   const raf = window.requestAnimationFrame.bind(window);
-  const log = window.__viserlog = { messages: [], appRafs: 0 };
-  const notify = () => { try { window.parent.__benchNotify && window.parent.__benchNotify(); } catch (e) {} };
+  let nextId = 0;
+  window.__viserRafs = 0;  // read by idle_rafs in this frame
+  const post = (kind, id, t) => window.parent.postMessage({ __viserbench: { kind, id, t } }, '*');
   // The scene messages not drawn yet: the first animation frame callback of viser's own that runs
   // after a message draws it (viser's render loop; the page may hold those frames back for a while),
   // the next animation frame then starts after that frame was painted.
   let undrawn = [];
   window.requestAnimationFrame = (callback) => {
-    log.appRafs += 1;
+    window.__viserRafs += 1;
     return raf((stamp) => {
       const drawn = undrawn;
       undrawn = [];
       try { return callback(stamp); } finally {
-        for (const rec of drawn) { rec.drawn = now(); raf(() => { rec.screen = now(); notify(); }); }
+        for (const id of drawn) { post('drawn', id, now()); raf(() => post('screen', id, now())); }
       }
     });
   };
@@ -103,9 +125,9 @@ INIT_JS = r"""
     constructor(...args) {
       super(...args);
       this.addEventListener('message', () => {
-        const rec = { t: now(), drawn: null, screen: null };
-        log.messages.push(rec);
-        undrawn.push(rec);
+        const id = nextId++;
+        post('message', id, now());
+        undrawn.push(id);
       });
     }
   };
@@ -123,13 +145,7 @@ INSTRUMENT_JS = r"""
   };
   B.notify = () => { for (const check of [...B.waiters]) check(); };
   window.__benchNotify = B.notify;
-  B.viser = () => {
-    try {
-      return document.querySelector('#viser-frame').contentWindow.__viserlog || null;
-    } catch (e) {
-      return null;
-    }
-  };
+  B.viser = () => window.__viserlog || null;
   B.waitFor = (predicate, timeoutMs) => new Promise((resolve) => {
     let timer = null;
     const check = () => {
@@ -264,7 +280,7 @@ INSTRUMENT_JS = r"""
     reacts: B.reacts.map(({ id, t0, sync, t1, curves, failed }) => (
       { id, t0, sync, t1, curves, failed: Boolean(failed) })),
     renders: B.renders, arrivals: B.arrivals, sent: B.sent, pointer: B.pointer, inputs: B.inputs,
-    viser: (B.viser() || { messages: [] }).messages, viserRafs: (B.viser() || { appRafs: 0 }).appRafs,
+    viser: (B.viser() || { messages: [] }).messages,
   });
   B.clear = () => {
     for (const key of ['reacts', 'renders', 'arrivals', 'sent', 'pointer', 'inputs']) B[key] = [];
@@ -314,13 +330,13 @@ INSTRUMENT_JS = r"""
 
 @contextlib.contextmanager
 def server() -> Iterator[tuple[str, subprocess.Popen[bytes]]]:
-    """The real app under uvicorn on a free loopback port (as tests/browser/conftest.py)."""
+    """The real app (``upslab serve``) on a free loopback port."""
     port = free_port()
     ARTIFACTS.mkdir(exist_ok=True)
     log = ARTIFACTS / "bench-browser-server.log"
-    command = [sys.executable, "-m", "uvicorn", "app.main:create_app", "--factory",
-               "--host", "127.0.0.1", "--port", str(port), "--log-level", "warning",
-               "--timeout-graceful-shutdown", "5"]  # as upslab serve: SIGTERM always ends it
+    # What students get: ``upslab serve`` (its websocket compression and GIL switch interval).
+    command = [str(Path(sys.executable).with_name("upslab")), "serve", "--host", "127.0.0.1",
+               "--port", str(port)]
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     with log.open("wb") as out:
         # Its own process group: the compute workers it spawns go down with it.
@@ -464,11 +480,17 @@ async def open_lab(context: Any, base: str, errors: list[str]) -> Any:
     return page
 
 
+async def viser_rafs(page: Any) -> int:
+    """The animation frames the 3D view's own code asked for so far (counted in its frame)."""
+    viewer = next(f for f in page.frames if "/viser/" in f.url)
+    return int(await viewer.evaluate("window.__viserRafs || 0"))
+
+
 async def idle_rafs(page: Any, seconds: float = 2.0) -> float:
     """Animation frames per second the 3D view's own code requests while nothing changes."""
-    before = await page.evaluate("__bench.records().viserRafs")
+    before = await viser_rafs(page)
     await asyncio.sleep(seconds)
-    return (await page.evaluate("__bench.records().viserRafs") - before) / seconds
+    return (await viser_rafs(page) - before) / seconds
 
 
 # ---- 0. the server alone ----------------------------------------------------------------------------
@@ -666,10 +688,10 @@ async def part2(page: Any, seconds: float) -> dict[str, Any]:
     await page.mouse.move(sx, sy)
     await page.mouse.down()
     await page.evaluate("__bench.clear(); __bench.startFps()")
-    rafs0 = await page.evaluate("__bench.records().viserRafs")
+    rafs0 = await viser_rafs(page)
     moves, took = await paced(seconds, position, page)
     end = position(round(seconds * RATE_HZ), round(seconds * RATE_HZ))
-    rafs1 = await page.evaluate("__bench.records().viserRafs")
+    rafs1 = await viser_rafs(page)
     final = await page.evaluate("(t) => __bench.waitFinal(t)", 10_000)
     fps = await page.evaluate("__bench.stopFps()")
     rec = await page.evaluate("__bench.records()")

@@ -49,6 +49,9 @@ export class Store {
     // 3D frame draws at once.
     this.streamViews = () => {};
     this.settleViews = () => {};
+    // Set by main.js: does the 3D view run on this page's thread (a browser without per-document
+    // process isolation)? Then the newest state yields to it once (see _render).
+    this.viewSharesThread = () => true;
     this.beforeDraw = () => {};  // set by main.js: send the input waiting for this frame first
   }
 
@@ -209,7 +212,7 @@ export class Store {
     const drawing = [];
     let deferred = 0;     // ms until the first deferred plot may draw
     let drew = false;     // a plot was drawn in this pass
-    let yielded = false;  // this pass let other tasks in (the 3D view's scene message) once
+    let yielded = false;  // this pass let other tasks in once
     // On a slow machine the plots take longer: they are then deferred longer too.
     const cost = this._panels.reduce((sum, entry) => sum + (entry.deferrable ? entry.cost : 0), 0);
     const spacing = Math.max(DEFER_MS, DEFER_SHARE * cost);
@@ -221,10 +224,11 @@ export class Store {
     for (const entry of order) {
       if (!entry.pending.size || held(entry)) continue;
       // A superseded state yields between two plots (its successor, a pointer move, the 3D view get
-      // in). The newest state yields once, after its first plot (its 3D scene message, flushed
-      // right behind the frame, is taken in then, so the 3D view draws in the animation frame that
-      // paints the plots rather than one later), and otherwise only when input is waiting.
-      if (entry.heavy && drew && (superseded || inputPending() || !yielded)) {
+      // in). The newest state yields only when input is waiting, and once, after its first plot,
+      // if the 3D view shares this thread (its scene message is taken in then, so it draws in the
+      // animation frame that paints the plots rather than one later). A yield lets the browser
+      // paint what is drawn so far: a paint more per update.
+      if (entry.heavy && drew && (superseded || inputPending() || (!yielded && this.viewSharesThread()))) {
         yielded = true;
         await nextTask();
         if (pass !== this._pass || (this.state.seq ?? -1) !== seq) return; // the next pass draws the newest

@@ -105,6 +105,8 @@ def test_client_page_is_served_self_contained(live: LiveServer) -> None:
         assert "<title>Viser</title>" in page.text
         csp = page.headers["content-security-policy"]
         assert "default-src 'self'" in csp and "connect-src 'self'" in csp
+        # Its own process in the browser, though the page that frames it has the same origin.
+        assert page.headers["document-isolation-policy"] == "isolate-and-credentialless"
         # The only file of viser's client build is this page: every script, style, image and the
         # wasm decoder are inlined, so "its assets" are data: URIs inside it.
         assert [p.name for p in CLIENT_HTML.parent.iterdir()] == ["index.html"]

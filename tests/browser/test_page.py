@@ -66,6 +66,7 @@ def wait_viser_update(lab: Lab, frames_before: int, shot_before: bytes, name: st
     shot = viser_shot(lab)
     (ARTIFACTS / f"viser-before-{name}.png").write_bytes(shot_before)
     (ARTIFACTS / f"viser-after-{name}.png").write_bytes(shot)
+    assert shot != shot_before, f"the 3D view looks the same after {name}"
 
 
 def wait_viser_drawn(lab: Lab) -> None:
@@ -531,6 +532,58 @@ def test_reload_restores_the_students_state(lab: Lab) -> None:
     assert state["d"][1] == pytest.approx(target)
     assert state["selected"] == label
     assert page.locator("#num-d2").input_value() == str(target)
+    lab.recorder.assert_clean()
+
+
+def test_the_3d_view_runs_in_a_process_of_its_own(lab: Lab) -> None:
+    """The page and the 3D view share an origin but not a thread: the viser page's
+    Document-Isolation-Policy gives it a process, so its scripts and WebGL frames leave the plots'
+    thread alone (app/viser_bridge.py)."""
+    page = lab.open()
+    wait_viser_drawn(lab)
+    assert page.evaluate("upslab.viser.isolated") is True
+    viewer = next(f for f in page.frames if "/viser/s/" in f.url)
+    assert viewer.evaluate("self.origin") == page.evaluate("self.origin")
+    assert viewer.evaluate("crossOriginIsolated") is True
+    # Half a second of work in the 3D view's thread: the page's timers keep running meanwhile.
+    viewer.evaluate("setTimeout(() => { const t = performance.now(); "
+                    "while (performance.now() - t < 500) {} }, 100)")
+    longest = page.evaluate("""() => new Promise((done) => {
+      let last = performance.now(), longest = 0, ticks = 0;
+      const timer = setInterval(() => {
+        const t = performance.now();
+        longest = Math.max(longest, t - last);
+        last = t;
+        if (++ticks === 80) { clearInterval(timer); done(longest); }
+      }, 10);
+    })""")
+    assert longest < 250, f"the page stalled {longest:.0f} ms while the 3D view was busy"
+    lab.recorder.assert_clean()
+
+
+def test_the_3d_view_after_moves_matches_a_fresh_one(lab: Lab) -> None:
+    """However few frames the lean-frames script lets viser draw (one for poses alone, two when
+    React commits too, e.g. a leg's rod length), the picture settles on the state: moved there
+    step by step, it looks exactly as the same state drawn afresh after a reload."""
+    page = lab.open()
+    wait_viser_drawn(lab)
+    start = lab.state()["d"]
+    for k in range(1, 4):  # d2 moves change leg 2's rod length (props); d1 moves are poses alone
+        set_number(lab, "d2", round(start[1] - 0.006 * k, 4))
+        wait_d(lab, None, round(start[1] - 0.006 * k, 4))
+        set_number(lab, "d1", round(start[0] + 0.004 * k, 4))
+        wait_d(lab, round(start[0] + 0.004 * k, 4), None)
+    page.wait_for_timeout(1500)
+    moved = viser_shot(lab)
+    page.reload()
+    lab.wait_ready()
+    wait_viser_drawn(lab)
+    page.wait_for_function("() => upslab.viser.loaded", timeout=30_000)
+    page.wait_for_timeout(2500)
+    fresh = viser_shot(lab)
+    (ARTIFACTS / "viser-moved.png").write_bytes(moved)
+    (ARTIFACTS / "viser-fresh.png").write_bytes(fresh)
+    assert moved == fresh, "the 3D view after the moves differs from a fresh view of that state"
     lab.recorder.assert_clean()
 
 

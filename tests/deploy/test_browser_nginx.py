@@ -38,7 +38,14 @@ def test_the_page_through_nginx_survives_the_loss_of_its_instance(browser: objec
         page = context.new_page()
         page.on("pageerror", lambda error: page_errors.append(str(error)))
         page.on("console", lambda m: console_errors.append(m.text) if m.type == "error" else None)
-        page.on("websocket", lambda ws: requests.append(ws.url))
+        viser_frames: list[str] = []  # the 3D view's socket URL, once per scene message it received
+
+        def websocket(ws: object) -> None:
+            requests.append(ws.url)
+            if "/viser/" in ws.url:
+                ws.on("framereceived", lambda _payload: viser_frames.append(ws.url))
+
+        page.on("websocket", websocket)
         page.goto(cluster.url)
         page.wait_for_function("() => window.upslab && upslab.welcome && upslab.framesReceived > 0",
                                timeout=30_000)
@@ -49,6 +56,12 @@ def test_the_page_through_nginx_survives_the_loss_of_its_instance(browser: objec
         page.wait_for_function("() => document.querySelector('#viser-frame').getAttribute('src')")
         viewer = page.evaluate("document.querySelector('#viser-frame').src")
         assert viewer.startswith(cluster.url + "viser/s/"), viewer
+        # The 3D view (a sandboxed iframe) reaches its session's instance and gets its scene.
+        for _ in range(150):
+            if viser_frames:
+                break
+            page.wait_for_timeout(100)
+        assert viser_frames, "the 3D view got no scene through nginx"
 
         # A state of the student's own: another point and another solution.
         d = page.evaluate("upslab.welcome.presets[0].points[1].d")

@@ -4,8 +4,9 @@ import { hexOf, nameOf } from "../colors.js";
 
 const NOT_ASSEMBLABLE = "not assemblable: complex solution, real parts shown";
 // Without a GPU (SwiftShader, llvmpipe: headless browsers, classroom VMs) every 3D frame is drawn
-// on the CPU and read back on this page's main thread, the plots' thread: half the pixels and no
-// multisampling make a frame about four times cheaper, at a softer picture.
+// on the CPU and read back by the compositor, CPU time the plots lack on a small machine (and
+// this page's own thread where the view cannot have a process of its own): half the pixels and
+// no multisampling make a frame about four times cheaper, at a softer picture.
 const SOFTWARE_RENDERER = /swiftshader|llvmpipe|softpipe|software|basic render/i;
 const SOFTWARE_DPR = 0.5;
 
@@ -16,25 +17,26 @@ export function createViewer(root) {
   const detail = root.querySelector("#pose-detail");
   const readout = root.querySelector("#pose-readout");
   const swatch = root.querySelector("#pose-swatch");
-  const hook = { loaded: false, loads: 0, scale: 1 };
+  const hook = { loaded: false, loads: 0, scale: 1, isolated: false };
   fitWideViewport(frame, hook);
 
   frame.addEventListener("load", () => {
     if (!frame.getAttribute("src")) return;
     hook.loaded = true;
     hook.loads += 1;
+    try { hook.isolated = !frame.contentWindow?.document; } catch { hook.isolated = true; }
   });
 
   // The lean-frames script in viser's page (app/viser_bridge.py) takes these; without it (a GPU)
-  // 3D frames do not hold up the page and nothing needs holding.
-  const frames = () => {
-    try { return frame.contentWindow?.upslabFrames ?? null; } catch { return null; }
-  };
+  // nothing listens. The frame has a process of its own (app/viser_bridge.py): messages only.
+  const tell = (command) => frame.contentWindow?.postMessage({ upslabFrames: command }, location.origin);
 
   return {
     hook,
-    streamFrames() { frames()?.stream(); },
-    settleFrames() { frames()?.settle(); },
+    /** Does the 3D view run in a process of its own (its document out of this page's reach)? */
+    isolated() { return hook.isolated; },
+    streamFrames() { tell("stream"); },
+    settleFrames() { tell("settle"); },
     update(state, changed, store) {
       if (changed.has("welcome") && store.welcome?.viser_url) {
         // Same URL after a reconnect: keep the running viewer instead of reloading it.
