@@ -187,6 +187,7 @@ FRAMES_SHIM = b"""<script>(() => {
       if (type !== "pointermove" || event.buttons) interact();
     }, { capture: true, passive: true });
   }
+  window.addEventListener("resize", interact); // a resized canvas is blank until drawn again
   // viser's websocket runs in a Worker: each message it hands over is new scene data.
   const Base = window.Worker;
   if (!Base) return;

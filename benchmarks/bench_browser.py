@@ -17,11 +17,12 @@ message (its render loop's animation frame callback; frames the page holds back 
 i.e. that frame was painted.
 
 0. The server alone: set_lengths / set_geometry -> frame over a raw websocket (no browser).
-1. d1 slider -> all five plots (p2, p4, p5, p7, p8) redrawn and the 3D pose updated, one update
-   at a time (``input`` event on #slider-d1, a new value each time): median and p95 over
+1. d1 slider -> every panel updated: the plots a new (d1, d2) changes (p4, p5, p7, p8) redrawn,
+   p2's magenta square moved (an element over the plot: p2's curves stay) and the 3D pose, one
+   update at a time (``input`` event on #slider-d1, a new value each time): median and p95 over
    ``--updates``. Beside it, the renderer's floor in the same run: /static/bench/floor.html (its
    own browser context), a bare page with the same plotly.js, replays the exact (data, layout,
-   config) the lab's panels passed to Plotly.react into five plots of the same size; blocks of 10
+   config) the lab's panels passed to Plotly.react into plots of the same size; blocks of 10
    lab updates and their replay alternate, so both see the same load. Target: p95 <= floor p95
    + 20 ms. Diagnostic: the same updates with the 3D iframe ``display: none``.
 2. Drag of the magenta square (real mouse events through CDP, sent at 60 Hz without waiting for
@@ -67,7 +68,8 @@ from tests.harness import CHROMIUM, CHROMIUM_ARGS, free_port, wait_http, wait_un
 ARTIFACTS = ROOT / "artifacts"
 VIEWPORT = {"width": 1600, "height": 1000}
 PLOTS = ("p2", "p4", "p5", "p7", "p8")
-PLOT_IDS = tuple(f"{p}-plot" for p in PLOTS)
+# What a new (d1, d2) redraws: every plot but p2, whose curves stay (its magenta square moves).
+D_PLOT_IDS = tuple(f"{p}-plot" for p in PLOTS if p != "p2")
 FLOOR_MARGIN_MS = 20.0
 TARGET_FINAL_MS = 150.0
 TARGET_REDRAWS = 10.0
@@ -244,7 +246,9 @@ INSTRUMENT_JS = r"""
       const r = B.renders.slice(mark.renders).find((r) => r.d && r.d[0] === target);
       if (!r || r.screen === null) return null;
       const drawn = new Set(B.reacts.slice(mark.reacts).filter((x) => x.t1 !== null).map((x) => x.id));
-      if (!PLOT_IDS.every((id) => drawn.has(id))) return null;
+      if (!D_PLOT_IDS.every((id) => drawn.has(id))) return null;
+      const square = upslab.square;
+      if (!square || square.d[0] !== target) return null;
       if (need3d && viser && !viser.messages.slice(mark.viser).some((m) => m.screen !== null)) return null;
       return true;
     }, timeoutMs);
@@ -308,21 +312,21 @@ INSTRUMENT_JS = r"""
       if (!r) continue;
       const frame = {};
       for (const rec of B.reacts) {
-        if (!rec.data || rec.t0 < r.t0 || rec.t0 > r.done || !PLOT_IDS.includes(rec.id)) continue;
+        if (!rec.data || rec.t0 < r.t0 || rec.t0 > r.done || !D_PLOT_IDS.includes(rec.id)) continue;
         frame[rec.id] = [rec.data.map(intern), intern(rec.layout), intern(rec.config || {})];
       }
-      if (Object.keys(frame).length === PLOT_IDS.length) frames.push(frame);
+      if (Object.keys(frame).length === D_PLOT_IDS.length) frames.push(frame);
     }
     for (const rec of B.reacts) { delete rec.data; delete rec.layout; delete rec.config; }
     return { strings, frames };
   };
-  B.sizes = () => Object.fromEntries(PLOT_IDS.map((id) => {
+  B.sizes = () => Object.fromEntries(D_PLOT_IDS.map((id) => {
     const gd = document.getElementById(id);
     return [id, [gd.offsetWidth, gd.offsetHeight]];
   }));
   return true;
 }
-""".replace("PLOT_IDS", json.dumps(list(PLOT_IDS)))
+""".replace("D_PLOT_IDS", json.dumps(list(D_PLOT_IDS)))
 
 
 # ---- the server and the browser ----------------------------------------------------------------------
@@ -596,7 +600,7 @@ async def part1(page: Any, floor_page: Any | None, updates: int, warmup: int, ga
     out: dict[str, list[float]] = {k: [] for k in (
         "e2e", "plots", "viser", "input_sent", "sent_arrive", "arrive_render", "render", "render_screen",
         "viser_msg_vs_frame", "viser_msg_screen", "parse")}
-    per_plot: dict[str, list[float]] = {p: [] for p in PLOT_IDS}
+    per_plot: dict[str, list[float]] = {p: [] for p in D_PLOT_IDS}
     failed = 0
     tins = [r["tIn"] for r in runs] + [math.inf]
     for i, run_ in enumerate(runs):
@@ -610,7 +614,7 @@ async def part1(page: Any, floor_page: Any | None, updates: int, warmup: int, ga
             failed += 1
             continue
         reacts = [x for x in rec["reacts"] if render["t0"] <= x["t0"] <= render["done"] and x["t1"]]
-        if not set(PLOT_IDS) <= {x["id"] for x in reacts}:
+        if not set(D_PLOT_IDS) <= {x["id"] for x in reacts}:
             failed += 1
             continue
         for x in reacts:
@@ -632,7 +636,7 @@ async def part1(page: Any, floor_page: Any | None, updates: int, warmup: int, ga
         else:
             out["e2e"].append(render["screen"] - t_in)
     floor_m: dict[str, list[float]] = {"screen": [], "wait": [], "draw": [], "paint": []}
-    floor_plot: dict[str, list[float]] = {p: [] for p in PLOT_IDS}
+    floor_plot: dict[str, list[float]] = {p: [] for p in D_PLOT_IDS}
     for t in timings:
         floor_m["screen"].append(t["screen"] - t["ready"])
         floor_m["wait"].append(t["start"] - t["ready"])
@@ -890,15 +894,15 @@ def table(r: dict[str, Any]) -> list[str]:
         f"upslab in the browser: Chromium {r['version']}, plotly.js {r['plotly']}, {os.cpu_count()} cores, "
         f"viewport {VIEWPORT['width']}x{VIEWPORT['height']}, 3D view on (SwiftShader WebGL)",
         f"{'':{w}} {'median':>7} {'p95':>7}   {'target':<13} result",
-        row("1 d1 input -> p2 p4 p5 p7 p8 + 3D pose on screen, ms", med(m["e2e"]), e2e95,
+        row("1 d1 input -> plots, p2's square, 3D on screen, ms", med(m["e2e"]), e2e95,
             f"p95 <= {limit:.0f}", verdict(ok1)),
         row("  floor: same Plotly.react calls on a bare page, ms", med(f["screen"]), floor95, "(floor + 20)"),
-        row("  lab: the 5 plots on screen, ms", med(m["plots"]), pct(m["plots"], 95)),
+        row("  lab: the plots and the square on screen, ms", med(m["plots"]), pct(m["plots"], 95)),
         row("  lab: the 3D pose on screen, ms", med(m["viser"]), pct(m["viser"], 95)),
     ]
     if no3d:
         n = no3d["m"]
-        lines.append(row("  lab, 3D iframe display:none: the 5 plots, ms", med(n["plots"]),
+        lines.append(row("  lab, 3D iframe display:none: the plots, ms", med(n["plots"]),
                          pct(n["plots"], 95)))
     lines += [
         f"  steps (median ms): input->sent {med(m['input_sent']):.1f}, "

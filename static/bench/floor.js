@@ -1,5 +1,5 @@
 // The renderer's floor (benchmarks/bench_browser.py): replay precomputed Plotly.react calls,
-// captured from the lab page, into five bare plots, timed the way the lab page renders:
+// captured from the lab page, into bare plots of the same sizes, timed the way the lab page renders:
 // data ready (a task) -> next animation frame: Plotly.react on every plot -> all promises
 // resolved -> next animation frame (the one after the paint) = on screen.
 
@@ -10,7 +10,7 @@ const nextFrame = () => new Promise((resolve) => requestAnimationFrame(() => res
 const plots = {}; // id -> div
 let frames = [];  // [{id: [data, layout, config]}]
 
-/** Five divs sized like the lab's plots: sizes = {id: [width, height]} (CSS pixels). */
+/** Divs sized like the lab's plots: sizes = {id: [width, height]} (CSS pixels). */
 function setup(sizes) {
   const root = document.querySelector("#plots");
   root.replaceChildren();
@@ -34,7 +34,7 @@ function load(capture) {
   return frames.length;
 }
 
-/** Draw frame i on all five plots (a new trace list, as the lab's panels pass). */
+/** Draw frame i on every plot it has (a new trace list, as the lab's panels pass). */
 async function draw(i) {
   const frame = frames[i % frames.length];
   const ready = now();

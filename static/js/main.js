@@ -89,6 +89,8 @@ function boot() {
     get session() { return connection.session; },
     get error() { return store.error; },
     get viser() { return viewer.hook; },
+    /** p2's magenta square: {d, x, y} (its (d1, d2) and centre in client pixels), or null. */
+    get square() { return dplane.square(); },
     /** Client coordinates of data point (x, y) in plot p2/p4/p5/p7/p8. */
     toClient: (panel, x, y) => dataToClient(plots[panel], x, y),
     /** Data coordinates under client point (x, y) of plot p2/p4/p5/p7/p8. */

@@ -48,6 +48,15 @@ def wait_d(lab: Lab, d1: float | None = None, d2: float | None = None, tol: floa
     return lab.state()
 
 
+def square_at(lab: Lab, d: list[float]) -> None:
+    """p2's magenta square shows ``d`` and sits on that point of the plot (to a pixel)."""
+    square = lab.page.evaluate("upslab.square")
+    assert square is not None, "p2 shows no square"
+    assert square["d"] == [pytest.approx(d[0]), pytest.approx(d[1])]
+    x, y = lab.page.evaluate("([a, b]) => upslab.toClient('p2', a, b)", d)
+    assert math.hypot(square["x"] - x, square["y"] - y) <= 1.0, (square, x, y)
+
+
 def choose_preset(lab: Lab, preset: str, point: str | None) -> None:
     lab.page.locator("#preset").select_option(value=json.dumps([preset, point], separators=(",", ":")))
 
@@ -84,7 +93,7 @@ def test_page_loads_with_every_panel_drawn(lab: Lab) -> None:
     state = lab.state()
     assert len(state["solutions"]) == 8
     assert trace(lab, "p2", "singular curves")["x"], "p2: no singular curves"
-    assert trace(lab, "p2", "current (d1, d2)")["x"] == [pytest.approx(state["d"][0])]
+    square_at(lab, state["d"])
     assert len(trace(lab, "p4", "solutions")["x"]) == 8
     assert len(trace(lab, "p5", "solutions")["x"]) == 8
     assert trace(lab, "p7", "polynomial (3)")["x"]
@@ -140,8 +149,10 @@ def test_moving_d1_updates_every_panel_and_the_3d_pose(lab: Lab) -> None:
     after = wait_d(lab, target, before["d"][1])
 
     plots_after = page.evaluate(PLOT_DATA_JS)
-    for plot in PLOTS:
+    for plot in PLOTS[1:]:
         assert plots_after[plot] != plots_before[plot], f"{plot} did not change when d1 moved"
+    square_at(lab, after["d"])  # p2: its curves stay, the square moves
+    assert plots_after["p2"] == plots_before["p2"]
     assert after["pose"] != before["pose"], "the pose (p1) did not change"
     assert page.locator("#status-d").inner_text() != status_before
     assert float(page.locator("#slider-d1").input_value()) == pytest.approx(target, abs=1e-3)
@@ -169,8 +180,7 @@ def test_a_burst_of_slider_inputs_ends_on_the_final_state(lab: Lab) -> None:
     after = wait_d(lab, d1, before["d"][1])
     # Leading edge plus one per animation frame: far fewer messages than inputs.
     assert page.evaluate("upslab.connection.sent") - sent_before < 10
-    sq = trace(lab, "p2", "current (d1, d2)")
-    assert sq["x"] == [pytest.approx(d1)]
+    square_at(lab, [d1, before["d"][1]])
     assert page.evaluate("upslab.renderedSeq") >= after["seq"]
 
     y = before["geometry"]["a2"][1]
@@ -287,8 +297,7 @@ def test_dragging_the_magenta_square_moves_d(lab: Lab) -> None:
     assert after["d"][0] > before["d"][0] and after["d"][1] < before["d"][1]
     sent = page.evaluate("upslab.connection.sent") - sent_before
     assert sent >= 2, f"expected set_lengths during the drag, not only at the end (sent {sent})"
-    sq = trace(lab, "p2", "current (d1, d2)")
-    assert sq["x"] == [pytest.approx(after["d"][0])] and sq["y"] == [pytest.approx(after["d"][1])]
+    square_at(lab, after["d"])
     # Plotly did not zoom instead: the axes are unchanged.
     ranges_after = page.evaluate("[upslab.plots.p2.layout.xaxis.range, upslab.plots.p2.layout.yaxis.range]")
     assert ranges_after == ranges_before

@@ -2,8 +2,12 @@
 // magenta square at the current (d1, d2), which the student drags (mouse, pen or touch) or moves
 // by clicking. While dragging, set_lengths goes out at most once per animation frame; the final
 // position is always sent on release.
+//
+// The square is an element over the plot, not a trace: a new (d1, d2) moves it without a
+// Plotly.react of p2, which would redraw the singular curves too (10-14 ms of every update on a
+// software renderer). Every draw of the plot (new curves, zoom, pan, resize) places it again.
 
-import { SINGULAR, SQUARE, OUTLINE } from "../colors.js";
+import { OUTLINE, SINGULAR, SQUARE } from "../colors.js";
 import { axis, baseLayout, clientToData, dataToClient, draw, followSize } from "../plot.js";
 import { unpackLines } from "../packed.js";
 
@@ -21,16 +25,6 @@ export function createDPlane(container, { sendLengths, sendLengthsNow }) {
   let drag = null;       // {pointerId}
   let press = null;      // {pointerId, x, y} for click-to-jump
   let sendFrame = 0;
-
-  function squareTrace(d) {
-    return {
-      type: "scatter", mode: "markers", name: "current (d1, d2)",
-      x: d ? [d[0]] : [], y: d ? [d[1]] : [],
-      marker: { symbol: "square", size: 15, color: SQUARE, line: { color: OUTLINE, width: 1.5 } },
-      hovertemplate: "d1 = %{x:.4f} m<br>d2 = %{y:.4f} m<extra>drag me</extra>",
-      cliponaxis: false,
-    };
-  }
 
   function layout() {
     const range = (i, key) => view?.[i] ?? (limits?.[key] ? [limits[key][0], limits[key][1]] : undefined);
@@ -51,7 +45,13 @@ export function createDPlane(container, { sendLengths, sendLengthsNow }) {
   }
 
   function redraw() {
-    return draw(gd, [...singularTraces, squareTrace(localD ?? serverD)], layout());
+    const drawn = draw(gd, singularTraces, layout());
+    placeSquare();
+    if (!gd.dataset.squareFollows && gd.on) {
+      gd.dataset.squareFollows = "1";
+      gd.on("plotly_afterplot", placeSquare); // zoom, pan, autoscale, resize
+    }
+    return drawn;
   }
 
   // The square stays where the student can see it and where the sliders can go.
@@ -77,32 +77,37 @@ export function createDPlane(container, { sendLengths, sendLengthsNow }) {
     return Math.hypot(event.clientX - sx, event.clientY - sy) <= reach;
   }
 
-  // While dragging, the square is a light DOM overlay moved once per animation frame, and the new
-  // lengths go out in that same frame: redrawing the whole plot (singular curves included) per
-  // pointer move would starve the page. The plot catches up from the server's frames.
-  const overlay = document.createElement("div");
-  overlay.className = "drag-square";
-  overlay.hidden = true;
-  gd.appendChild(overlay);
+  const square = document.createElement("div");
+  square.className = "d-square";
+  square.dataset.testid = "d-square";
+  square.title = "the current (d1, d2): drag me";
+  square.style.background = SQUARE;
+  square.style.borderColor = OUTLINE;
+  square.hidden = true;
+  gd.appendChild(square);
+  let squareAt = null; // the (d1, d2) the square shows
 
-  function moveOverlay(d) {
+  /** The square at the local (dragged) or the server's (d1, d2), on the plot's current axes. */
+  function placeSquare() {
+    const d = localD ?? serverD;
     const xa = gd._fullLayout?.xaxis;
     const ya = gd._fullLayout?.yaxis;
-    if (!xa || !ya) return;
-    overlay.style.left = `${xa._offset + xa.l2p(d[0])}px`;
-    overlay.style.top = `${ya._offset + ya.l2p(d[1])}px`;
-    overlay.hidden = false;
+    if (!d || !xa?._length || !ya?._length) return;
+    square.style.left = `${xa._offset + xa.l2p(d[0])}px`;
+    square.style.top = `${ya._offset + ya.l2p(d[1])}px`;
+    square.hidden = false;
+    squareAt = d;
   }
 
-  // The lengths go out at once (latest-wins: at most one per animation frame, see socket.js), so
-  // the page knows before its next frame that the state it holds is superseded; the overlay moves
-  // in that frame.
+  // While dragging, the square moves once per animation frame, and the new lengths go out at once
+  // (latest-wins: at most one per animation frame, see socket.js), so the page knows before its
+  // next frame that the state it holds is superseded.
   function scheduleSend() {
     if (localD) sendLengths(localD);
     if (sendFrame) return;
     sendFrame = requestAnimationFrame(() => {
       sendFrame = 0;
-      if (localD) moveOverlay(localD);
+      placeSquare();
     });
   }
 
@@ -140,8 +145,7 @@ export function createDPlane(container, { sendLengths, sendLengthsNow }) {
       gd.classList.remove("dragging");
       gd.releasePointerCapture?.(event.pointerId);
       if (localD) sendLengthsNow(localD); // the final state always goes out
-      overlay.hidden = true;
-      redraw();
+      placeSquare();
       return;
     }
     if (press && event.pointerId === press.pointerId && event.type === "pointerup") {
@@ -150,7 +154,7 @@ export function createDPlane(container, { sendLengths, sendLengthsNow }) {
       if (moved < CLICK_PX && inside) {
         localD = d;
         sendLengthsNow(d);
-        redraw();
+        placeSquare();
       }
     }
     press = null;
@@ -169,6 +173,12 @@ export function createDPlane(container, { sendLengths, sendLengthsNow }) {
 
   return {
     gd,
+    /** Where the square is: its (d1, d2) and its centre in page (client) pixels (for the tests). */
+    square() {
+      if (square.hidden || !squareAt) return null;
+      const box = square.getBoundingClientRect();
+      return { d: squareAt, x: box.left + box.width / 2, y: box.top + box.height / 2 };
+    },
     update(state, changed, store) {
       let dirty = false;
       if (changed.has("welcome") && store.welcome) {
@@ -182,10 +192,9 @@ export function createDPlane(container, { sendLengths, sendLengthsNow }) {
         refit(state.singular);
         dirty = true;
       }
-      if (changed.has("d") && state.d) {
-        // While dragging, the overlay is the square: redrawing the plot (its curves too) for each
-        // new d would only delay the other panels; the release redraws it.
-        if (!drag) { localD = null; dirty = true; } // the server's answer replaces the optimistic square
+      if (changed.has("d") && state.d && !drag) {
+        localD = null; // the server's answer replaces the optimistic square (a drag keeps its own)
+        if (!dirty) placeSquare();
       }
       return dirty ? redraw() : undefined;
     },
