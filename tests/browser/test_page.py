@@ -305,6 +305,19 @@ def test_dragging_the_magenta_square_moves_d(lab: Lab) -> None:
     lab.recorder.assert_clean()
 
 
+def test_the_square_follows_a_zoom_of_p2(lab: Lab) -> None:
+    page = lab.open()
+    d = lab.state()["d"]
+    square_at(lab, d)
+    before = page.evaluate("[upslab.square.x, upslab.square.y]")
+    page.evaluate("([x, y]) => Plotly.relayout(upslab.plots.p2, {'xaxis.range': [x - 0.02, x + 0.06], "
+                  "'yaxis.range': [y - 0.05, y + 0.01]})", d)
+    page.wait_for_function("(before) => upslab.square && upslab.square.x !== before[0]", arg=before,
+                           timeout=5_000)
+    square_at(lab, d)
+    lab.recorder.assert_clean()
+
+
 def test_clicking_in_the_d_plane_jumps_there(lab: Lab) -> None:
     page = lab.open()
     sx, sy = square_client(lab)
