@@ -190,10 +190,8 @@ def node_states(
             h_len = r_len = 0.38 * d  # 24 % of the leg stays open: it does not close
             h_color, r_color = _HOUSING_BAD, _ROD_BAD
         states[f"{ROOT}/leg{i + 1}"] = NodeState((0.0, 0.0, 0.0))
-        states[housing] = NodeState(_vec(a), _align_z(u), (1.0, 1.0, max(h_len, 1e-9)),
-                                    h_color, ghost)
-        states[rod] = NodeState(_vec(b), _align_z(-u), (1.0, 1.0, max(r_len, 1e-9)),
-                                r_color, ghost)
+        states[housing] = NodeState(_vec(a), _align_z(u), (1.0, 1.0, _length(h_len)), h_color, ghost)
+        states[rod] = NodeState(_vec(b), _align_z(-u), (1.0, 1.0, _length(r_len)), r_color, ghost)
     above = p.mobile_origin + np.array([0.0, 0.0, 0.6 * s.scale])  # clear of the W axis
     states[STATUS_LABEL] = NodeState(_vec(above), visible=not assemblable)
     return states
@@ -425,6 +423,13 @@ def _real_angle(name: str, value: float) -> float:
     if not math.isfinite(number):
         raise ValueError(f"{name} must be finite, got {value!r}")
     return number
+
+
+def _length(value: float) -> float:
+    """A housing's or rod's length (its mesh's z scale) to a nanometre, at least one: the float noise
+    of a solved pose (~1e-13) is no change. A new scale costs the 3D view a React commit and a
+    frame more than a new pose (app/viser_bridge.py's lean frames)."""
+    return max(round(value, 9), 1e-9)
 
 
 def _vec(v: FloatArray) -> Vector3:

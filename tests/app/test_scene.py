@@ -21,6 +21,7 @@ from app.scene import (
     pose,
     rotation,
 )
+from kinematics import solve
 from kinematics.geometry import PRESETS, Geometry
 
 GEOMETRY = PRESETS["paper-default"]
@@ -90,6 +91,22 @@ def test_the_leg_telescopes(scene: MechanismScene) -> None:
         sizes.add((round(housing.scale[2], 12), round(rod.scale[2], 12)))
     assert len(sizes) == 1
     assert max(overlaps) - min(overlaps) > 0.01
+
+
+def test_a_leg_of_unchanged_length_keeps_its_scale_exactly() -> None:
+    """d1 moves, d2 stays: leg 2's rod (shorter than its full size here, so sized by d2) keeps the
+    very same scale though each solved pose puts B_2 a float's noise elsewhere. A scale change is
+    the costly kind of scene update (a React commit and a frame more in the 3D view)."""
+    d2 = 0.242
+    scales = set()
+    for d1 in (0.300, 0.3003, 0.3011, 0.3020, 0.3105):
+        answer = solve(GEOMETRY, d1, d2)
+        k = int(np.flatnonzero(answer.real)[0])
+        states = node_states(GEOMETRY, answer.alpha[k].real, answer.beta[k].real, True)
+        _, rod = LEG_NODES[1]
+        assert states[rod].scale[2] < 0.6 * 0.4476  # sized by d2, not by the leg's full reach
+        scales.add(states[rod].scale)
+    assert len(scales) == 1, scales
 
 
 def test_complex_solution_is_drawn_as_not_assemblable(scene: MechanismScene) -> None:
