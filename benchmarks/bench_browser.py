@@ -261,12 +261,20 @@ INSTRUMENT_JS = r"""
     if (!last) return { last: null, want: null, inside: false, ok: false };
     const want = upslab.toData('p2', last.x, last.y);
     const close = (d) => d && Math.abs(d[0] - want.x) < 1e-12 && Math.abs(d[1] - want.y) < 1e-12;
+    // p2's square under the last pointer position: checked each animation frame, from now on.
+    let square = null;
+    const onSquare = () => {
+      const at = upslab.square;
+      if (at && Math.hypot(at.x - last.x, at.y - last.y) <= 1.5) square = now();
+      else if (square === null) requestAnimationFrame(onSquare);
+    };
+    onSquare();
     const r = await B.waitFor(() => {
       const r = B.renders.find((r) => r.t0 >= last.seen && close(r.d) && r.screen !== null
         && r.renderedSeq >= r.seq);
       return r || null;
     }, timeoutMs);
-    return { last, want: [want.x, want.y], inside: want.inside, ok: Boolean(r) };
+    return { last, want: [want.x, want.y], inside: want.inside, ok: Boolean(r), square };
   };
 
   // Part 3: the final geometry of a slider drag on screen.
@@ -713,16 +721,13 @@ async def part2(page: Any, seconds: float) -> dict[str, Any]:
                          and r["renderedSeq"] >= r["seq"])
     frames = [t for t in fps if t_first <= t <= t_last]
     intervals = [b - a for a, b in itertools.pairwise(frames)]
-    # The square (drawn locally at the next animation frame) at the last pointer position.
-    p2_after = [x for x in rec["reacts"]
-                if x["id"] == "p2-plot" and x["t0"] >= final["last"]["seen"] and x["t1"]]
     arrivals = [a for a in rec["arrivals"] if t_first <= a["t"] <= t_last]
     at_end = abs(final["last"]["x"] - end[0]) <= 1 and abs(final["last"]["y"] - end[1]) <= 1
     return {
         "ok": final_render is not None and final["inside"] and at_end,
         "final": (final_render["screen"] - t_last) if final_render else float("nan"),
         "final_seen": final["last"]["seen"] - t_last,
-        "square": (p2_after[0]["t1"] - t_last) if p2_after else float("nan"),
+        "square": (final["square"] - t_last) if final["square"] else float("nan"),
         "fps": len(frames) / span, "frame_p95": pct(intervals, 95),
         "states": len(state_renders) / span, "arrivals": len(arrivals) / span,
         "pointer": len(moves_seen) / span, "sent_rate": moves / took,
@@ -927,7 +932,7 @@ def table(r: dict[str, Any]) -> list[str]:
             f"3D rAFs {p2['viser_rafs']:.0f}/s",
             f"  moves sent {p2['sent_rate']:.0f}/s, pointermoves seen {p2['pointer']:.1f}/s, set_lengths "
             f"{p2['sent']:.1f}/s; last move seen +{p2['final_seen']:.0f} ms, "
-            f"square drawn +{p2['square']:.0f} ms",
+            f"square under it +{p2['square']:.0f} ms",
         ]
     lines.append(row("3 drag a2 y at 60 Hz: distinct p2 singular redraws/s", p3["redraws"], None, ">= 10",
                      verdict(ok3)))
