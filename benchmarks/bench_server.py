@@ -6,13 +6,14 @@
    paper's Fig. 2 point, each step ``apply(set_lengths)`` + ``frame`` + JSON, i.e. solve + track +
    constraint curves + polynomial graph + view models + serialization. Printed per stage, wall
    and CPU medians (on a loaded machine CPU is the steadier figure), beside the 5 ms target.
-2. Load: the app under uvicorn in its own process on a loopback port (3D view on); N websocket
-   students in this process, each sending ``rate`` set_lengths per second for ``seconds``, every
-   request a distinct (d1, d2). Latency of a request: from its send until the first frame for it
-   or for a later request of that student (a frame for a later state supersedes it: the flood
-   collapsed). Then each student sends one final state and must receive a frame for it within
-   2 s (else: a dropped final state). The server's CPU (from /proc) and its memory per session
-   (resident-set growth over N connected students, and over 200 idle sessions) are printed too.
+2. Load: the app (``upslab serve``, as students get it) in its own process on a loopback port
+   (3D view on); N websocket students in this process, each sending ``rate`` set_lengths per
+   second for ``seconds``, every request a distinct (d1, d2). Latency of a request: from its
+   send until the first frame for it or for a later request of that student (a frame for a later
+   state supersedes it: the flood collapsed). Then each student sends one final state and must
+   receive a frame for it within 2 s (else: a dropped final state). The server's CPU (from
+   /proc) and its memory per session (resident-set growth over N connected students, and over
+   200 idle sessions) are printed too.
 """
 
 from __future__ import annotations
@@ -245,11 +246,9 @@ async def wait_ready(url: str, deadline: float) -> None:
 def load(students: int, rate: float, seconds: float) -> None:
     port = free_port()
     url = f"ws://127.0.0.1:{port}/ws"
-    server = subprocess.Popen(
-        [sys.executable, "-m", "uvicorn", "app.main:create_app", "--factory", "--host", "127.0.0.1",
-         "--port", str(port), "--log-level", "warning", "--ws-max-size", "65536",
-         "--timeout-graceful-shutdown", "5"],
-        cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    server = subprocess.Popen(  # what students get: its websocket compression, its GIL switch interval
+        [str(Path(sys.executable).with_name("upslab")), "serve", "--host", "127.0.0.1", "--port", str(port)],
+        cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)}, stdout=subprocess.DEVNULL)
     try:
         asyncio.run(wait_ready(url, time.monotonic() + 60))
         asyncio.run(idle_sessions(url, 3))  # warm: imports, caches, the first singular locus
@@ -276,7 +275,7 @@ def load(students: int, rate: float, seconds: float) -> None:
                   f"({(rss_peak - rss_before) / students / 2**20:.2f} MiB per active session)")
             return cpu
 
-        print(f"2. load: {students} students x {rate:g} updates/s x {seconds:g} s, real uvicorn on loopback")
+        print(f"2. load: {students} students x {rate:g} updates/s x {seconds:g} s, upslab serve on loopback")
         clients0, wall0 = time.process_time(), time.perf_counter()
         cpu = asyncio.run(everyone())
         clients = (time.process_time() - clients0) / (time.perf_counter() - wall0)
