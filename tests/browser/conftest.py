@@ -19,7 +19,7 @@ from urllib.parse import urlsplit
 
 import pytest
 
-from tests.harness import free_port, wait_http
+from tests.harness import CHROMIUM, CHROMIUM_ARGS, free_port, wait_http
 
 ROOT = Path(__file__).resolve().parents[2]
 ARTIFACTS = ROOT / "artifacts"
@@ -163,3 +163,17 @@ def make_lab(browser: object, app_url: str) -> Iterator[object]:
     yield make
     for handle in made:
         handle.close()
+
+
+@pytest.fixture
+def lab_in_process(browser: object, app_url: str) -> Iterator[Lab]:
+    """A student whose browser keeps the 3D view in the page's process (as Firefox and Safari do,
+    which ignore Document-Isolation-Policy): Chromium with that feature off."""
+    other = browser.browser_type.launch(executable_path=CHROMIUM,
+                                        args=[*CHROMIUM_ARGS, "--disable-features=DocumentIsolationPolicy"])
+    handle = Lab(other, app_url)
+    try:
+        yield handle
+    finally:
+        handle.close()
+        other.close()

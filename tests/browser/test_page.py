@@ -583,6 +583,26 @@ def test_the_3d_view_runs_in_a_process_of_its_own(lab: Lab) -> None:
     lab.recorder.assert_clean()
 
 
+def test_a_3d_view_in_the_pages_process_follows_too(lab_in_process: Lab) -> None:
+    """Without the policy the 3D view shares the page's thread: the page yields to it once per
+    update, steers its frames by the same messages, and it shows every change."""
+    lab = lab_in_process
+    page = lab.open()
+    wait_viser_drawn(lab)
+    page.wait_for_timeout(1000)
+    assert page.evaluate("upslab.viser.isolated") is False
+    viewer = next(f for f in page.frames if "/viser/s/" in f.url)
+    assert viewer.evaluate("crossOriginIsolated") is False
+    before = lab.state()
+    shot_before = viser_shot(lab)
+    frames_before = lab.recorder.viser_frames
+    target = round(before["d"][0] + 0.012, 4)
+    set_number(lab, "d1", target)
+    wait_d(lab, target, before["d"][1])
+    wait_viser_update(lab, frames_before, shot_before, "d1-in-process")
+    lab.recorder.assert_clean()
+
+
 def test_the_3d_view_after_moves_matches_a_fresh_one(lab: Lab) -> None:
     """However few frames the lean-frames script lets viser draw (one for poses alone, two when
     React commits too, e.g. a leg's rod length), the picture settles on the state: moved there
