@@ -1,7 +1,7 @@
 """Benchmark of the lab page in a real browser: input -> every panel on screen, beside the floor.
 
     python benchmarks/bench_browser.py [--updates 100] [--drag-seconds 3] [--slider-seconds 5]
-                                       [--no-3d-check] [--dump FILE] [--quick]
+                                       [--no-3d-check] [--dump FILE] [--chromium-flag FLAG] [--quick]
 
 The real app (``upslab serve``: what students get) runs on a free loopback port (3D view on) and
 Debian's Chromium (headless, software WebGL, the launch flags of tests/browser/conftest.py) opens
@@ -824,7 +824,8 @@ async def run(args: argparse.Namespace) -> list[str]:
     loads = {"start": load()}
     with server() as (base, process):
         async with async_playwright() as playwright:
-            browser = await playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+            browser = await playwright.chromium.launch(executable_path=CHROMIUM,
+                                                       args=[*CHROMIUM_ARGS, *args.chromium_flag])
             try:
                 context = await browser.new_context(viewport=VIEWPORT)
                 context.set_default_timeout(60_000)
@@ -975,6 +976,10 @@ def main() -> int:
                         help="skip the diagnostic runs of parts 1-3 with the 3D iframe hidden")
     parser.add_argument("--dump", metavar="FILE", help="write every timestamp record as JSON")
     parser.add_argument("--timeout", type=float, default=900.0, help="give up after this many seconds")
+    parser.add_argument("--chromium-flag", action="append", default=[], metavar="FLAG",
+                        help="one more Chromium flag, e.g. --chromium-flag=--disable-features="
+                             "DocumentIsolationPolicy (the 3D view in the page's process, as in "
+                             "browsers without the policy)")
     parser.add_argument("--quick", action="store_true", help="30 updates, short drags (a smoke test)")
     args = parser.parse_args()
     if args.quick:
