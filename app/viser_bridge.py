@@ -263,8 +263,8 @@ class ViserBridge:
         # public tunnel to share.viser.studio. Without a handler the request is ignored.
         server._websock_server.unregister_handler(viser_messages.ShareUrlRequest)
         # Lighting that is cheap in software WebGL (no GPU: every 3D frame is drawn on the CPU, which
-        # the plots share): no environment map (image-based lighting samples
-        # it per pixel; without it a frame took 6 ms instead of 9.5 on SwiftShader) and no
+        # the plots share): no environment map (image-based lighting samples it per pixel; without
+        # it a frame took 6 ms instead of 9.5 on SwiftShader) and no
         # shadows (the mechanism floats, no ground; viser's default light renders three shadow
         # cascades). A sky/ground hemisphere light and one key light from the camera's side keep
         # the solids shaded and readable (more contrast than the environment map gave).

@@ -63,7 +63,7 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from tests.harness import CHROMIUM, CHROMIUM_ARGS, free_port, wait_http, wait_until_quiet  # noqa: E402
+from tests.harness import CHROMIUM, CHROMIUM_ARGS, UPSLAB, free_port, wait_http, wait_until_quiet  # noqa: E402
 
 ARTIFACTS = ROOT / "artifacts"
 VIEWPORT = {"width": 1600, "height": 1000}
@@ -84,9 +84,9 @@ INIT_JS = r"""
 (() => {
   const now = () => performance.timeOrigin + performance.now();
   if (!location.pathname.startsWith('/viser/')) {
-    // The lab page: a mirror of the 3D view's log. The viser iframe is sandboxed (its own origin
-    // and process), so its records come over postMessage, timestamped there (timeOrigin + now is
-    // one clock across the browser's processes).
+    // The lab page: a mirror of the 3D view's log. The viser iframe may run in a process of its
+    // own (Document-Isolation-Policy), so its records come over postMessage, timestamped there
+    // (timeOrigin + now is one clock across the browser's processes).
     if (window.parent !== window) return;
     const log = window.__viserlog = { messages: [] };
     const byId = new Map();
@@ -346,9 +346,7 @@ def server() -> Iterator[tuple[str, subprocess.Popen[bytes]]]:
     port = free_port()
     ARTIFACTS.mkdir(exist_ok=True)
     log = ARTIFACTS / "bench-browser-server.log"
-    # What students get: ``upslab serve`` (its websocket compression and GIL switch interval).
-    command = [str(Path(sys.executable).with_name("upslab")), "serve", "--host", "127.0.0.1",
-               "--port", str(port)]
+    command = [str(UPSLAB), "serve", "--host", "127.0.0.1", "--port", str(port)]
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     with log.open("wb") as out:
         # Its own process group: the compute workers it spawns go down with it.

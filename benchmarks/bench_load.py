@@ -69,10 +69,9 @@ from websockets.exceptions import ConnectionClosed
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from tests.harness import free_port, nginx_config, wait_http, wait_until_quiet  # noqa: E402
+from tests.harness import UPSLAB, free_port, nginx_config, wait_http, wait_until_quiet  # noqa: E402
 
 NGINX_CONF = ROOT / "deploy" / "nginx.conf"
-UPSLAB = Path(sys.executable).with_name("upslab")
 PREFIX = "/upslab"
 
 TARGET_P95_MS = 150.0

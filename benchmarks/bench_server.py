@@ -47,7 +47,7 @@ from kinematics import preset, solve  # noqa: E402
 from kinematics.curves import constraint_curves  # noqa: E402
 from kinematics.graph import polynomial_graph  # noqa: E402
 from kinematics.tracking import Tracker  # noqa: E402
-from tests.harness import free_port  # noqa: E402
+from tests.harness import UPSLAB, free_port  # noqa: E402
 
 TARGET_WORK_MS = 5.0
 TARGET_P95_MS = 100.0
@@ -246,8 +246,8 @@ async def wait_ready(url: str, deadline: float) -> None:
 def load(students: int, rate: float, seconds: float) -> None:
     port = free_port()
     url = f"ws://127.0.0.1:{port}/ws"
-    server = subprocess.Popen(  # what students get: its websocket compression, its GIL switch interval
-        [str(Path(sys.executable).with_name("upslab")), "serve", "--host", "127.0.0.1", "--port", str(port)],
+    server = subprocess.Popen(
+        [str(UPSLAB), "serve", "--host", "127.0.0.1", "--port", str(port)],
         cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)}, stdout=subprocess.DEVNULL)
     try:
         asyncio.run(wait_ready(url, time.monotonic() + 60))

@@ -1,5 +1,6 @@
-"""The real processes the tests and the benchmarks start: free loopback ports, waiting for a server to
-answer, Debian's Chromium, and ``deploy/nginx.conf`` made runnable from a temporary folder.
+"""The real processes the tests and the benchmarks start: ``upslab serve``, free loopback ports,
+waiting for a server to answer, Debian's Chromium, and ``deploy/nginx.conf`` made runnable from a
+temporary folder.
 
 No pytest here: ``benchmarks/`` imports it too, so both measure and test the same set-up.
 """
@@ -11,6 +12,7 @@ import os
 import re
 import socket
 import subprocess
+import sys
 import threading
 import time
 from collections.abc import Coroutine, Sequence
@@ -21,6 +23,9 @@ import httpx
 
 T = TypeVar("T")
 
+# The lab as students get it (its websocket compression, its GIL switch interval): the console script
+# of the interpreter running the tests or the benchmark.
+UPSLAB = Path(sys.executable).with_name("upslab")
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = [
     "--no-sandbox",

@@ -68,7 +68,7 @@ function boot() {
   store.superseded = () => connection.awaiting("set_lengths") || connection.awaiting("set_geometry");
   store.streamViews = () => viewer.streamFrames();
   store.settleViews = () => viewer.settleFrames();
-  store.viewSharesThread = () => !viewer.isolated();
+  store.viewSharesThread = () => !viewer.hook.isolated;
   store.beforeDraw = () => connection.flushLatest();
   const deferrable = new Set([alphaPlane, betaPlane, polynomial, constraints]);
   for (const panel of [status, viewer, dplane, controls, alphaPlane, betaPlane, chooser, polynomial, constraints]) {

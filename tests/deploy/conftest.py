@@ -14,7 +14,6 @@ import os
 import shutil
 import signal
 import subprocess
-import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -24,12 +23,11 @@ import httpx
 import pytest
 from websockets.sync.client import ClientConnection, connect
 
-from tests.harness import free_port, nginx_config, wait_http
+from tests.harness import UPSLAB, free_port, nginx_config, wait_http
 
 ROOT = Path(__file__).resolve().parents[2]
 NGINX_CONF = ROOT / "deploy" / "nginx.conf"
 PREFIX = "/upslab"
-UPSLAB = Path(sys.executable).with_name("upslab")
 
 
 def nginx_binary() -> str:

@@ -17,6 +17,7 @@ export function createViewer(root) {
   const detail = root.querySelector("#pose-detail");
   const readout = root.querySelector("#pose-readout");
   const swatch = root.querySelector("#pose-swatch");
+  // isolated: the 3D view runs in a process of its own (its document out of this page's reach).
   const hook = { loaded: false, loads: 0, scale: 1, isolated: false };
   fitWideViewport(frame, hook);
 
@@ -28,13 +29,11 @@ export function createViewer(root) {
   });
 
   // The lean-frames script in viser's page (app/viser_bridge.py) takes these; without it (a GPU)
-  // nothing listens. The frame has a process of its own (app/viser_bridge.py): messages only.
+  // nothing listens. The frame may have a process of its own (app/viser_bridge.py): messages only.
   const tell = (command) => frame.contentWindow?.postMessage({ upslabFrames: command }, location.origin);
 
   return {
     hook,
-    /** Does the 3D view run in a process of its own (its document out of this page's reach)? */
-    isolated() { return hook.isolated; },
     streamFrames() { tell("stream"); },
     settleFrames() { tell("settle"); },
     update(state, changed, store) {
